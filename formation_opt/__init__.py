@@ -1,0 +1,41 @@
+"""formation-opt: formations, calibration and delay certification for cable-suspended payloads.
+
+The public API is re-exported here; implementation lives in private ``_module.py`` files.
+"""
+
+from ._config import (
+    Constraints,
+    Controller,
+    Drone,
+    Payload,
+    System,
+    Waypoint,
+    load_system,
+    read_yaml,
+    system_from_dict,
+)
+from ._errors import InputError, SolverError
+from ._model import (
+    attachment_points,
+    cable_forces,
+    forces_from_offsets,
+    hover_power,
+    reference_offsets,
+    stiffness_matrix,
+    thrust_vectors,
+    vertical_lower_bound,
+)
+from ._rotation import matrix_to_quat, matrix_to_rpy, quat_to_matrix, rpy_to_matrix, slerp
+from ._status import Status
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Constraints", "Controller", "Drone", "Payload", "System", "Waypoint",
+    "load_system", "read_yaml", "system_from_dict",
+    "InputError", "SolverError", "Status",
+    "attachment_points", "cable_forces", "forces_from_offsets", "hover_power",
+    "reference_offsets", "stiffness_matrix", "thrust_vectors", "vertical_lower_bound",
+    "matrix_to_quat", "matrix_to_rpy", "quat_to_matrix", "rpy_to_matrix", "slerp",
+    "__version__",
+]

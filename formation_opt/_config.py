@@ -1,0 +1,457 @@
+"""The system model: a YAML file (DESIGN.md §3) loaded into frozen, validated dataclasses.
+
+Everything is checked before any solve: a malformed or non-physical value raises
+:class:`~formation_opt._errors.InputError` naming the file, the key path and what was expected.
+Arrays stored on the dataclasses are read-only.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ._errors import InputError
+from ._rotation import matrix_to_rpy, quat_to_matrix, rpy_to_matrix
+
+TOP_KEYS = ("gravity", "name", "description", "drones", "payload", "constraints", "controller",
+            "mission", "trajectory", "calibration")
+DRONE_KEYS = ("name", "mass", "cable_length", "max_thrust", "power_coeff", "kp", "kd", "delay")
+PAYLOAD_KEYS = ("mass", "attachments", "frame", "name", "description", "estimate")
+CONSTRAINT_KEYS = ("safe_distance", "equal_altitude", "min_altitude", "max_altitude",
+                   "min_tension")
+CONTROLLER_KEYS = ("model", "kp", "kd", "kp_coupling", "kd_coupling", "delay", "graph")
+WAYPOINT_KEYS = ("t", "position", "rpy_deg", "quaternion", "name")
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Drone:
+    """One quadcopter. Units: kg, m, N, W/N^1.5."""
+
+    name: str
+    mass_kg: float
+    cable_length_m: float
+    max_thrust_n: float
+    power_coeff: float = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class Payload:
+    """The carried body.
+
+    Attributes
+    ----------
+    mass_kg : float
+    attachments_m : ndarray, shape (n, 3)
+        ``r_i``, payload centre of mass to cable i's attachment point, in the payload frame.
+    attachments_given : bool
+        False when the file did not give them (they default to zeros: a point mass).
+    """
+
+    mass_kg: float
+    attachments_m: np.ndarray
+    attachments_given: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class Constraints:
+    """Formation constraints.
+
+    Attributes
+    ----------
+    safe_distance_m : ndarray, shape (n, n)
+        Symmetric, zero diagonal: the minimum distance between drones i and j.
+    equal_altitude : bool
+        All drones at one altitude (the seed's lab constraint).
+    min_altitude_m, max_altitude_m : float or None
+        Bounds on the drones' z.
+    min_tension_n : float
+        Lower bound on every cable tension (0: taut cables may carry zero tension).
+    """
+
+    safe_distance_m: np.ndarray
+    equal_altitude: bool = False
+    min_altitude_m: float | None = None
+    max_altitude_m: float | None = None
+    min_tension_n: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Controller:
+    """Gains of control law 7.8, per drone and per pair.
+
+    Attributes
+    ----------
+    model : {"pd", "integral"}
+    kp, kd : ndarray, shape (n, 3, 3)
+    kp_coupling, kd_coupling : ndarray, shape (n, n, 3, 3)
+        ``K_p_ij``; zero on the diagonal and for non-neighbours, symmetric in (i, j).
+    delay_s : ndarray, shape (n,)
+        ``T_i``: the delay of drone i's transmitted signals.
+    graph : ndarray, shape (n, n)
+        Communication weights (1 = neighbour, 0 = none); the coupling gains are already scaled.
+    """
+
+    model: str
+    kp: np.ndarray
+    kd: np.ndarray
+    kp_coupling: np.ndarray
+    kd_coupling: np.ndarray
+    delay_s: np.ndarray
+    graph: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Waypoint:
+    """A desired payload pose at time ``t_s``."""
+
+    t_s: float
+    position_m: np.ndarray
+    rotation: np.ndarray
+    name: str = ""
+
+    @property
+    def rpy_deg(self) -> np.ndarray:
+        return matrix_to_rpy(self.rotation)
+
+
+@dataclass(frozen=True, eq=False)
+class System:
+    """A team of drones, its payload, constraints, controller and (optionally) a mission.
+
+    ``extra`` holds the raw ``trajectory`` and ``calibration`` sections, validated by the
+    modules that own them.
+    """
+
+    drones: tuple[Drone, ...]
+    payload: Payload
+    constraints: Constraints
+    controller: Controller
+    waypoints: tuple[Waypoint, ...] = ()
+    gravity: float = 9.81
+    source: str = "<dict>"
+    has_controller: bool = True
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.drones)
+
+    @property
+    def names(self) -> list[str]:
+        return [d.name for d in self.drones]
+
+    @property
+    def masses_kg(self) -> np.ndarray:
+        return np.array([d.mass_kg for d in self.drones])
+
+    @property
+    def cable_lengths_m(self) -> np.ndarray:
+        return np.array([d.cable_length_m for d in self.drones])
+
+    @property
+    def max_thrusts_n(self) -> np.ndarray:
+        return np.array([d.max_thrust_n for d in self.drones])
+
+    @property
+    def power_coeffs(self) -> np.ndarray:
+        return np.array([d.power_coeff for d in self.drones])
+
+
+# --------------------------------------------------------------------------- parsing helpers
+class _Ctx:
+    """Carries the source name so every error names the file."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, key: str, msg: str) -> InputError:
+        return InputError(msg, source=self.source, key=key)
+
+    def mapping(self, value: Any, key: str, allowed: tuple[str, ...]) -> Mapping[str, Any]:
+        if not isinstance(value, Mapping):
+            raise self.fail(key, f"expected a mapping, got {type(value).__name__}")
+        for k in value:
+            if k not in allowed:
+                hint = difflib.get_close_matches(str(k), allowed, n=1, cutoff=0.6)
+                extra = f"; did you mean '{hint[0]}'?" if hint else f"; allowed: {', '.join(allowed)}"
+                raise self.fail(f"{key}.{k}" if key else str(k), f"unknown key{extra}")
+        return value
+
+    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(key, f"expected a number, got {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.fail(key, f"expected a finite number, got {value!r}")
+        if positive and x <= 0:
+            raise self.fail(key, f"expected a positive number, got {value!r}")
+        if nonneg and x < 0:
+            raise self.fail(key, f"expected a non-negative number, got {value!r}")
+        return x
+
+    def array(self, value: Any, key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+        try:
+            a = np.array(value, dtype=float)
+        except (TypeError, ValueError):
+            raise self.fail(key, f"expected numbers{_shape_txt(shape)}, got {value!r}") from None
+        if a.dtype == object or (shape is not None and a.shape != shape):
+            raise self.fail(key, f"expected shape {_shape_txt(shape).strip()}, got {_describe(value)}")
+        if not np.all(np.isfinite(a)):
+            raise self.fail(key, "expected finite numbers (found NaN or inf)")
+        return a
+
+    def gain(self, value: Any, key: str, *, definite: bool) -> np.ndarray:
+        """A 3-vector (diagonal), a scalar (isotropic) or a 3x3 matrix; symmetric and PD/PSD."""
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            m = np.eye(3) * self.number(value, key)
+        else:
+            a = self.array(value, key)
+            if a.shape == (3,):
+                m = np.diag(a)
+            elif a.shape == (3, 3):
+                m = a
+            else:
+                raise self.fail(key, f"expected a 3-vector (diagonal) or a 3x3 matrix, got shape {a.shape}")
+        if not np.allclose(m, m.T, atol=1e-12):
+            raise self.fail(key, "expected a symmetric gain matrix")
+        ev = np.linalg.eigvalsh(m)
+        if definite and ev.min() <= 0:
+            raise self.fail(key, f"expected a positive definite gain, eigenvalues {np.round(ev, 6).tolist()}")
+        if not definite and ev.min() < -1e-12:
+            raise self.fail(key, f"expected a positive semidefinite gain, eigenvalues {np.round(ev, 6).tolist()}")
+        return m
+
+
+def _shape_txt(shape: tuple[int, ...] | None) -> str:
+    return "" if shape is None else " (" + " x ".join(str(s) for s in shape) + ")"
+
+
+def _describe(value: Any) -> str:
+    try:
+        return f"shape {np.shape(value)}"
+    except Exception:  # ragged lists
+        return repr(value)
+
+
+# --------------------------------------------------------------------------- sections
+def _parse_drones(ctx: _Ctx, raw: Any) -> tuple[list[Drone], list[Mapping]]:
+    if not isinstance(raw, list) or len(raw) < 2:
+        raise ctx.fail("drones", "expected a list of at least 2 drones")
+    drones, raws = [], []
+    for i, d in enumerate(raw):
+        key = f"drones[{i}]"
+        d = ctx.mapping(d, key, DRONE_KEYS)
+        for req in ("mass", "cable_length", "max_thrust"):
+            if req not in d:
+                raise ctx.fail(f"{key}.{req}", "missing (required)")
+        name = str(d.get("name", f"uav{i + 1}"))
+        drones.append(Drone(
+            name=name,
+            mass_kg=ctx.number(d["mass"], f"{key}.mass", positive=True),
+            cable_length_m=ctx.number(d["cable_length"], f"{key}.cable_length", positive=True),
+            max_thrust_n=ctx.number(d["max_thrust"], f"{key}.max_thrust", positive=True),
+            power_coeff=ctx.number(d.get("power_coeff", 1.0), f"{key}.power_coeff", positive=True),
+        ))
+        raws.append(d)
+    names = [d.name for d in drones]
+    dup = sorted({x for x in names if names.count(x) > 1})
+    if dup:
+        raise ctx.fail("drones", f"drone names must be unique, repeated: {', '.join(dup)}")
+    return drones, raws
+
+
+def _parse_payload(ctx: _Ctx, raw: Any, n: int, required: bool) -> Payload:
+    if raw is None:
+        if required:
+            raise ctx.fail("payload", "missing (required: mass and attachments)")
+        return Payload(mass_kg=0.0, attachments_m=_ro(np.zeros((n, 3))), attachments_given=False)
+    p = ctx.mapping(raw, "payload", PAYLOAD_KEYS)
+    if "mass" not in p:
+        raise ctx.fail("payload.mass", "missing (required)")
+    mass = ctx.number(p["mass"], "payload.mass", positive=True)
+    if "attachments" in p:
+        att = ctx.array(p["attachments"], "payload.attachments")
+        if att.ndim != 2 or att.shape[1] != 3:
+            raise ctx.fail("payload.attachments", f"expected {n} rows of 3 numbers (one per drone), got shape {att.shape}")
+        if att.shape[0] != n:
+            raise ctx.fail("payload.attachments", f"expected {n} attachment vectors (one per drone), got {att.shape[0]}")
+        given = True
+    else:
+        att, given = np.zeros((n, 3)), False
+    return Payload(mass_kg=mass, attachments_m=_ro(att), attachments_given=given)
+
+
+def _pair_matrix(ctx: _Ctx, value: Any, key: str, n: int) -> np.ndarray:
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        d = ctx.number(value, key, nonneg=True)
+        m = np.full((n, n), d)
+    else:
+        m = ctx.array(value, key)
+        if m.shape != (n, n):
+            raise ctx.fail(key, f"expected a scalar or an {n} x {n} matrix, got shape {m.shape}")
+        if not np.allclose(m, m.T):
+            raise ctx.fail(key, "expected a symmetric matrix")
+        if (m < 0).any():
+            raise ctx.fail(key, "expected non-negative entries")
+    np.fill_diagonal(m, 0.0)
+    return m
+
+
+def _parse_constraints(ctx: _Ctx, raw: Any, n: int) -> Constraints:
+    c = ctx.mapping(raw or {}, "constraints", CONSTRAINT_KEYS)
+    ds = _pair_matrix(ctx, c.get("safe_distance", 0.0), "constraints.safe_distance", n)
+    eq = c.get("equal_altitude", False)
+    if not isinstance(eq, bool):
+        raise ctx.fail("constraints.equal_altitude", f"expected true or false, got {eq!r}")
+    lo = c.get("min_altitude")
+    hi = c.get("max_altitude")
+    lo = None if lo is None else ctx.number(lo, "constraints.min_altitude")
+    hi = None if hi is None else ctx.number(hi, "constraints.max_altitude")
+    if lo is not None and hi is not None and hi < lo:
+        raise ctx.fail("constraints.max_altitude", f"expected >= min_altitude ({lo}), got {hi}")
+    tmin = ctx.number(c.get("min_tension", 0.0), "constraints.min_tension", nonneg=True)
+    return Constraints(safe_distance_m=_ro(ds), equal_altitude=eq, min_altitude_m=lo,
+                       max_altitude_m=hi, min_tension_n=tmin)
+
+
+def _parse_controller(ctx: _Ctx, raw: Any, drones_raw: list[Mapping], n: int) -> Controller:
+    c = ctx.mapping(raw or {}, "controller", CONTROLLER_KEYS)
+    model = c.get("model", "pd")
+    if model not in ("pd", "integral"):
+        raise ctx.fail("controller.model", f"expected 'pd' or 'integral', got {model!r}")
+    if model == "pd" and "kp" not in c and not all("kp" in d for d in drones_raw):
+        raise ctx.fail("controller.kp", "missing (required for model 'pd': the 8.2 offsets depend on it)")
+    kp_default = c.get("kp", [1.0, 1.0, 1.0])
+    kd_default = c.get("kd", [1.0, 1.0, 1.0])
+    kp = np.stack([ctx.gain(d.get("kp", kp_default), f"drones[{i}].kp" if "kp" in d else "controller.kp", definite=True)
+                   for i, d in enumerate(drones_raw)])
+    kd = np.stack([ctx.gain(d.get("kd", kd_default), f"drones[{i}].kd" if "kd" in d else "controller.kd", definite=True)
+                   for i, d in enumerate(drones_raw)])
+    graph = np.ones((n, n)) if "graph" not in c else _pair_matrix(ctx, c["graph"], "controller.graph", n)
+    np.fill_diagonal(graph, 0.0)
+    kpc = ctx.gain(c.get("kp_coupling", 0.0), "controller.kp_coupling", definite=False)
+    kdc = ctx.gain(c.get("kd_coupling", 0.0), "controller.kd_coupling", definite=False)
+    kp_ij = graph[:, :, None, None] * kpc[None, None]
+    kd_ij = graph[:, :, None, None] * kdc[None, None]
+    delay_default = c.get("delay", 0.0)
+    if isinstance(delay_default, list):
+        dl = ctx.array(delay_default, "controller.delay")
+        if dl.shape != (n,):
+            raise ctx.fail("controller.delay", f"expected a scalar or {n} delays (one per drone), got shape {dl.shape}")
+        if (dl < 0).any():
+            raise ctx.fail("controller.delay", "expected non-negative delays in seconds")
+    else:
+        dl = np.full(n, ctx.number(delay_default, "controller.delay", nonneg=True))
+    for i, d in enumerate(drones_raw):
+        if "delay" in d:
+            dl[i] = ctx.number(d["delay"], f"drones[{i}].delay", nonneg=True)
+    return Controller(model=model, kp=_ro(kp), kd=_ro(kd), kp_coupling=_ro(kp_ij),
+                      kd_coupling=_ro(kd_ij), delay_s=_ro(dl), graph=_ro(graph))
+
+
+def _parse_waypoints(ctx: _Ctx, raw: Any) -> list[Waypoint]:
+    m = ctx.mapping(raw, "mission", ("waypoints", "name", "description"))
+    wps = m.get("waypoints")
+    if not isinstance(wps, list) or not wps:
+        raise ctx.fail("mission.waypoints", "expected a non-empty list of waypoints")
+    out: list[Waypoint] = []
+    for k, w in enumerate(wps):
+        key = f"mission.waypoints[{k}]"
+        w = ctx.mapping(w, key, WAYPOINT_KEYS)
+        if "position" not in w:
+            raise ctx.fail(f"{key}.position", "missing (required: payload position [x, y, z] in m)")
+        pos = ctx.array(w["position"], f"{key}.position", (3,))
+        if "rpy_deg" in w and "quaternion" in w:
+            raise ctx.fail(key, "give either rpy_deg or quaternion, not both")
+        if "quaternion" in w:
+            q = ctx.array(w["quaternion"], f"{key}.quaternion", (4,))
+            if np.linalg.norm(q) < 1e-9:
+                raise ctx.fail(f"{key}.quaternion", "expected a non-zero quaternion [w, x, y, z]")
+            R = quat_to_matrix(q)
+        else:
+            R = rpy_to_matrix(ctx.array(w.get("rpy_deg", [0, 0, 0]), f"{key}.rpy_deg", (3,)))
+        t = ctx.number(w.get("t", float(k)), f"{key}.t", nonneg=True)
+        if out and t <= out[-1].t_s:
+            raise ctx.fail(f"{key}.t", f"waypoint times must increase strictly; {t} follows {out[-1].t_s}")
+        out.append(Waypoint(t_s=t, position_m=_ro(pos), rotation=_ro(R), name=str(w.get("name", ""))))
+    return out
+
+
+# --------------------------------------------------------------------------- public
+def system_from_dict(data: Any, source: str = "<dict>", *, require_payload: bool = True,
+                     require_mission: bool = False) -> System:
+    """Build a validated :class:`System` from a parsed YAML mapping.
+
+    Parameters
+    ----------
+    data : mapping
+        The file's content (DESIGN.md §3).
+    source : str
+        Name used in error messages (normally the file path).
+    require_payload, require_mission : bool
+        Whether a missing ``payload`` / ``mission`` section is an error.
+
+    Raises
+    ------
+    InputError
+        Naming ``source``, the key path and what was expected.
+    """
+    ctx = _Ctx(source)
+    top = ctx.mapping(data, "", TOP_KEYS)
+    if "drones" not in top:
+        raise ctx.fail("drones", "missing (required: a list of drones)")
+    g = ctx.number(top.get("gravity", 9.81), "gravity", positive=True)
+    drones, drones_raw = _parse_drones(ctx, top["drones"])
+    n = len(drones)
+    payload = _parse_payload(ctx, top.get("payload"), n, require_payload)
+    constraints = _parse_constraints(ctx, top.get("constraints"), n)
+    controller = _parse_controller(ctx, top.get("controller"), drones_raw, n)
+    waypoints: list[Waypoint] = []
+    if "mission" in top:
+        waypoints = _parse_waypoints(ctx, top["mission"])
+    elif require_mission:
+        raise ctx.fail("mission", "missing (required: mission.waypoints)")
+    extra = {k: top[k] for k in ("trajectory", "calibration") if k in top}
+    return System(drones=tuple(drones), payload=payload, constraints=constraints,
+                  controller=controller, waypoints=tuple(waypoints), gravity=g, source=source,
+                  has_controller="controller" in top, extra=extra)
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Read a YAML file; a missing file or a syntax error raises InputError naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("file not found" if not p.exists() else "not a file", source=str(path))
+    try:
+        with open(p, encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else None
+        problem = getattr(exc, "problem", None) or str(exc)
+        raise InputError(f"invalid YAML: {problem}", source=str(path), key=where) from None
+    except UnicodeDecodeError:
+        raise InputError("expected a UTF-8 text (YAML) file", source=str(path)) from None
+
+
+def load_system(path: str | Path, *, require_payload: bool = True,
+                require_mission: bool = False) -> System:
+    """Load and validate a system / mission YAML file (see :func:`system_from_dict`)."""
+    data = read_yaml(path)
+    if data is None:
+        raise InputError("the file is empty", source=str(path))
+    return system_from_dict(data, str(path), require_payload=require_payload,
+                            require_mission=require_mission)
