@@ -21,8 +21,11 @@ def _add_solve(sub) -> None:
     p.add_argument("mission", nargs="?", default=None,
                    help="mission YAML (default: the bundled seed chapter 8 point-mass example)")
     p.add_argument("-o", "--outdir", default="out", help="output folder (default: ./out)")
-    p.add_argument("--starts", type=int, default=16,
-                   help="random starts on the first waypoint and on warm-start failure (default 16)")
+    p.add_argument("--starts", type=int, default=None,
+                   help="random starts on the first waypoint and on warm-start failure "
+                        "(default max(16, 4 n))")
+    p.add_argument("--refresh", type=int, default=1,
+                   help="fresh random starts each warm start is compared with (default 1)")
     p.add_argument("--seed", type=int, default=0, help="random seed for the multistart (default 0)")
     p.add_argument("--audit", type=int, default=0, metavar="N",
                    help="also solve each waypoint from N cold random starts and report whether "

@@ -15,6 +15,8 @@ from ._config import (
     system_from_dict,
 )
 from ._errors import InputError, SolverError
+from ._feasibility import necessary_conditions
+from ._mission import MissionResult, audit_mission, solve_mission
 from ._model import (
     attachment_points,
     cable_forces,
@@ -25,8 +27,11 @@ from ._model import (
     thrust_vectors,
     vertical_lower_bound,
 )
+from ._problem import FormationProblem, SolverOptions
 from ._rotation import matrix_to_quat, matrix_to_rpy, quat_to_matrix, rpy_to_matrix, slerp
+from ._solver import FormationResult, FormationSolver, solve_formation
 from ._status import Status
+from ._verify import Verification, verify_formation
 
 __version__ = "0.1.0"
 
@@ -37,5 +42,8 @@ __all__ = [
     "attachment_points", "cable_forces", "forces_from_offsets", "hover_power",
     "reference_offsets", "stiffness_matrix", "thrust_vectors", "vertical_lower_bound",
     "matrix_to_quat", "matrix_to_rpy", "quat_to_matrix", "rpy_to_matrix", "slerp",
+    "necessary_conditions", "FormationProblem", "SolverOptions", "FormationResult",
+    "FormationSolver", "solve_formation", "Verification", "verify_formation",
+    "MissionResult", "audit_mission", "solve_mission",
     "__version__",
 ]

@@ -1,0 +1,76 @@
+"""``formation-opt solve``: the work behind the subcommand (cli.py only parses and calls)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ._config import load_system
+from ._errors import InputError
+from ._mission import solve_mission
+from ._output import terminal_summary, write_outputs
+from ._problem import SolverOptions
+from ._solver import FormationSolver
+
+DATA_DIR = Path(__file__).resolve().parent.parent / "data"
+DEFAULT_MISSION = DATA_DIR / "point_mass_ch8.yaml"
+
+
+def default_mission() -> Path:
+    """The bundled default example (the seed's chapter 8 point-mass experiment)."""
+    if not DEFAULT_MISSION.is_file():
+        raise InputError("the bundled default mission is missing; pass a MISSION file",
+                         source=str(DEFAULT_MISSION))
+    return DEFAULT_MISSION
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    """Solve, verify and write every waypoint. Exit 0 all verified, 1 a waypoint infeasible."""
+    path = Path(args.mission) if args.mission else default_mission()
+    if args.starts is not None and args.starts < 1:
+        raise InputError(f"expected --starts >= 1, got {args.starts}", key="--starts")
+    if args.audit < 0:
+        raise InputError(f"expected --audit >= 0, got {args.audit}", key="--audit")
+    system = load_system(path, require_mission=True)
+    if args.refresh < 0:
+        raise InputError(f"expected --refresh >= 0, got {args.refresh}", key="--refresh")
+    options = SolverOptions(starts=args.starts, refresh_starts=args.refresh, seed=args.seed)
+    solver = FormationSolver(system, options)
+    mission = solve_mission(system, solver=solver, audit_starts=args.audit,
+                            progress=not args.quiet)
+    extra = {}
+    traj_report = None
+    if mission.success and not args.no_trajectory:
+        traj_report = _trajectories(system, mission, args.outdir, solver, not args.quiet)
+        if traj_report is not None:
+            extra["trajectory"] = traj_report.to_dict()
+    files = write_outputs(system, mission, args.outdir, plot=not args.no_plot, extra=extra)
+    if traj_report is not None:
+        files += [Path(f) for f in traj_report.files]
+    if not args.quiet:
+        print(terminal_summary(system, mission))
+        if traj_report is not None:
+            print(f"trajectory: {traj_report.message}")
+            for w in traj_report.warnings:
+                print(f"warning: {w}")
+        print(f"wrote {len(files)} files to {Path(args.outdir)}/: "
+              + ", ".join(sorted({Path(f).name for f in files})[:8]))
+    if not mission.success:
+        for k in mission.failed:
+            print(f"waypoint {k} (t = {system.waypoints[k].t_s:g} s): "
+                  f"{mission.formations[k].status.value}: {mission.formations[k].message}",
+                  file=sys.stderr)
+        return 1
+    if traj_report is not None and not traj_report.success:
+        print(f"trajectory: {traj_report.status}: {traj_report.message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _trajectories(system, mission, outdir, solver, progress):
+    try:
+        from ._traj_output import write_trajectories
+    except ImportError:  # trajectory export not available in this build
+        return None
+    return write_trajectories(system, mission, outdir, solver=solver, progress=progress)

@@ -1,0 +1,72 @@
+"""Cheap necessary conditions for a formation to exist, checked before any solve.
+
+Each failed condition names the binding constraint, so an infeasible request (a payload too
+heavy, cables too short for the safe distance, an altitude window the cables cannot reach) is
+diagnosed without running IPOPT.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._config import System
+from ._model import attachment_points
+
+
+def necessary_conditions(system: System, position_m, rotation) -> list[str]:
+    """Violated necessary conditions at a payload pose (empty when none is violated).
+
+    Parameters
+    ----------
+    system : System
+    position_m : array_like, shape (3,)
+    rotation : array_like, shape (3, 3)
+
+    Returns
+    -------
+    list of str
+        One sentence per violated condition, naming the binding constraint and the drones.
+    """
+    s = system
+    names = s.names
+    out: list[str] = []
+    total = (s.masses_kg.sum() + s.payload.mass_kg) * s.gravity
+    lift = s.max_thrusts_n.sum()
+    if lift < total:
+        out.append(f"thrust limits: the drones can lift at most {lift:.3f} N in total but drones "
+                   f"and payload weigh {total:.3f} N (payload too heavy by "
+                   f"{(total - lift) / s.gravity:.3f} kg)")
+    # ||q_i - q_j|| <= ||p_i - p_j|| + l_i + l_j
+    r = s.payload.attachments_m
+    L = s.cable_lengths_m
+    ds = s.constraints.safe_distance_m
+    for i in range(s.n):
+        for j in range(i + 1, s.n):
+            reach = float(np.linalg.norm(r[i] - r[j]) + L[i] + L[j])
+            if ds[i, j] > reach:
+                out.append(f"safe distance: {names[i]} and {names[j]} can be at most {reach:.3f} m "
+                           f"apart on their cables, but the safe distance is {ds[i, j]:.3f} m "
+                           f"(cables too short)")
+    p = attachment_points(s, position_m, rotation)
+    lo_reach = p[:, 2] - L
+    hi_reach = p[:, 2] + L
+    c = s.constraints
+    if c.min_altitude_m is not None:
+        for i in np.nonzero(hi_reach < c.min_altitude_m)[0]:
+            out.append(f"min altitude: {names[i]} can rise at most to {hi_reach[i]:.3f} m on its "
+                       f"cable, below min_altitude {c.min_altitude_m:.3f} m")
+    if c.max_altitude_m is not None:
+        for i in np.nonzero(lo_reach > c.max_altitude_m)[0]:
+            out.append(f"max altitude: {names[i]} hangs at least at {lo_reach[i]:.3f} m on its "
+                       f"cable, above max_altitude {c.max_altitude_m:.3f} m")
+    if c.equal_altitude:
+        lo, hi = lo_reach.max(), hi_reach.min()
+        if c.min_altitude_m is not None:
+            lo = max(lo, c.min_altitude_m)
+        if c.max_altitude_m is not None:
+            hi = min(hi, c.max_altitude_m)
+        if lo > hi:
+            i, j = int(np.argmax(lo_reach)), int(np.argmin(hi_reach))
+            out.append(f"equal altitude: no common altitude is reachable ({names[j]} reaches at "
+                       f"most {hi_reach[j]:.3f} m, {names[i]} at least {lo_reach[i]:.3f} m)")
+    return out

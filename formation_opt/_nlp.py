@@ -1,0 +1,168 @@
+"""How eq. 8.3 is discretised into one CasADi NLP, built once per system.
+
+The payload pose is an NLP parameter, so the same IPOPT instance (exact first and second
+derivatives from CasADi's SX graph) serves every waypoint of a mission.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ._problem import FormationProblem, SolverOptions
+
+_EPS_THRUST = 1e-12  # keeps ||mu||^1.5 twice differentiable at mu = 0 (never reached in hover)
+
+
+@dataclass(frozen=True)
+class ConstraintGroup:
+    """A block of rows of ``g``: its name, rows, and the drones it concerns."""
+
+    name: str
+    rows: slice
+    drones: tuple[tuple[int, ...], ...]  # per row
+    kind: str  # "eq" (g = 0), "le" (g <= 0), "ge" (g >= 0)
+    unit_scale: np.ndarray  # multiply a row's violation by this to get SI units
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledNLP:
+    """The compiled NLP and its bounds; ``x = [q (3n, drone-major), T (n)]``."""
+
+    problem: FormationProblem
+    cold: ca.Function
+    warm: ca.Function
+    g_fun: ca.Function
+    f_fun: ca.Function
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    groups: tuple[ConstraintGroup, ...]
+
+    @property
+    def nx(self) -> int:
+        return self.lbx.size
+
+
+def build_nlp(problem: FormationProblem, options: SolverOptions) -> CompiledNLP:
+    """Build the CasADi/IPOPT solvers (a cold and a warm-start variant) for ``problem``."""
+    s = problem.system
+    n = s.n
+    g0 = s.gravity
+    m = s.masses_kg
+    L = s.cable_lengths_m
+    xi = s.power_coeffs
+    fsat = s.max_thrusts_n
+    r = s.payload.attachments_m
+    cons = s.constraints
+
+    x = ca.SX.sym("x", 4 * n)
+    par = ca.SX.sym("p", 12)
+    qL = par[0:3]
+    R = ca.reshape(par[3:12], 3, 3)  # column-major, matches FormationProblem.parameter
+    q = [x[3 * i:3 * i + 3] for i in range(n)]
+    T = [x[3 * n + i] for i in range(n)]
+    ez = ca.DM([0.0, 0.0, 1.0])
+
+    f_list, mu_list, c_list = [], [], []
+    for i in range(n):
+        p_i = qL + ca.mtimes(R, ca.DM(r[i]))
+        c_i = q[i] - p_i
+        f_i = T[i] * c_i / L[i]
+        c_list.append(c_i)
+        f_list.append(f_i)
+        mu_list.append(m[i] * g0 * ez + f_i)
+    cost = sum(xi[i] * (ca.dot(mu_list[i], mu_list[i]) + _EPS_THRUST) ** 0.75 for i in range(n))
+
+    g_rows: list[ca.SX] = []
+    lbg: list[float] = []
+    ubg: list[float] = []
+    groups: list[ConstraintGroup] = []
+
+    def add(name: str, rows: list, kind: str, drones: list[tuple[int, ...]], scale) -> None:
+        start = sum(int(gr.shape[0]) for gr in g_rows)
+        g_rows.append(ca.vertcat(*rows))
+        k = len(rows)
+        lo, hi = {"eq": (0.0, 0.0), "le": (-np.inf, 0.0), "ge": (0.0, np.inf)}[kind]
+        lbg.extend([lo] * k)
+        ubg.extend([hi] * k)
+        groups.append(ConstraintGroup(name, slice(start, start + k), tuple(drones), kind,
+                                      np.broadcast_to(np.asarray(scale, float), (k,)).copy()))
+
+    # taut cables, scaled to be dimensionless: ||c_i||^2 / l_i^2 - 1 = 0  (violation * l_i/2 ~ m)
+    add("cable_length", [ca.dot(c_list[i], c_list[i]) / L[i] ** 2 - 1.0 for i in range(n)],
+        "eq", [(i,) for i in range(n)], L / 2.0)
+    fsum = sum(f_list[1:], f_list[0]) - s.payload.mass_kg * g0 * ez
+    add("force_balance", [fsum[k] for k in range(3)], "eq", [tuple(range(n))] * 3, 1.0)
+    B = problem.moment_basis
+    if B.shape[0]:
+        # body-frame moment about the COM: sum_i r_i x (R^T f_i) = 0, projected on reachable rows
+        mom = sum((ca.cross(ca.DM(r[i]), ca.mtimes(R.T, f_list[i])) for i in range(n)), ca.DM.zeros(3))
+        mrows = ca.mtimes(ca.DM(B), mom)
+        add("moment_balance", [mrows[k] for k in range(B.shape[0])], "eq",
+            [tuple(range(n))] * B.shape[0], 1.0)
+    add("thrust_limit", [(ca.dot(mu_list[i], mu_list[i]) - fsat[i] ** 2) / fsat[i] for i in range(n)],
+        "le", [(i,) for i in range(n)], 0.5)
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if cons.safe_distance_m[i, j] > 0]
+    if pairs:
+        d = cons.safe_distance_m
+        add("safe_distance",
+            [(ca.dot(q[i] - q[j], q[i] - q[j]) - d[i, j] ** 2) / d[i, j] for i, j in pairs],
+            "ge", pairs, 0.5)
+    if cons.equal_altitude:
+        add("equal_altitude", [q[i][2] - q[0][2] for i in range(1, n)], "eq",
+            [(0, i) for i in range(1, n)], 1.0)
+
+    g = ca.vertcat(*g_rows)
+    lbx = np.full(4 * n, -np.inf)
+    ubx = np.full(4 * n, np.inf)
+    lbx[3 * n:] = cons.min_tension_n
+    for i in range(n):
+        if cons.min_altitude_m is not None:
+            lbx[3 * i + 2] = cons.min_altitude_m
+        if cons.max_altitude_m is not None:
+            ubx[3 * i + 2] = cons.max_altitude_m
+
+    nlp = {"x": x, "p": par, "f": cost, "g": g}
+    base = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.tol": options.tol, "ipopt.max_iter": options.max_iter,
+            "ipopt.constr_viol_tol": 1e-9, "ipopt.acceptable_tol": 1e-6,
+            "ipopt.acceptable_iter": 10, "error_on_fail": False}
+    base.update({f"ipopt.{k}": v for k, v in options.ipopt.items()})
+    warm_opts = dict(base)
+    warm_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                      "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
+                      "ipopt.warm_start_mult_bound_push": 1e-9})
+    cold = ca.nlpsol("formation_cold", "ipopt", nlp, base)
+    warm = ca.nlpsol("formation_warm", "ipopt", nlp, warm_opts)
+    return CompiledNLP(
+        problem=problem, cold=cold, warm=warm,
+        g_fun=ca.Function("g", [x, par], [g]), f_fun=ca.Function("f", [x, par], [cost]),
+        lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg), groups=tuple(groups))
+
+
+def violations(nlp: CompiledNLP, x: np.ndarray, par: np.ndarray) -> list[tuple[float, str, tuple[int, ...]]]:
+    """Constraint violations at ``x`` in (approximate) SI units, largest first.
+
+    Returns
+    -------
+    list of (violation, group name, drones)
+    """
+    g = np.asarray(nlp.g_fun(x, par)).ravel()
+    out = []
+    for grp in nlp.groups:
+        vals = g[grp.rows]
+        lo, hi = nlp.lbg[grp.rows], nlp.ubg[grp.rows]
+        v = np.maximum(lo - vals, 0.0) + np.maximum(vals - hi, 0.0)
+        for k, vk in enumerate(v * grp.unit_scale):
+            if vk > 0:
+                out.append((float(vk), grp.name, grp.drones[k]))
+    n = nlp.problem.n
+    bx = np.maximum(nlp.lbx - x, 0.0) + np.maximum(x - nlp.ubx, 0.0)
+    for idx in np.nonzero(bx > 0)[0]:
+        name = "tension_min" if idx >= 3 * n else "altitude_bounds"
+        out.append((float(bx[idx]), name, (int(idx - 3 * n) if idx >= 3 * n else int(idx // 3),)))
+    return sorted(out, reverse=True)

@@ -1,0 +1,104 @@
+"""What is solved and which solver runs it, kept apart (rockit style).
+
+:class:`FormationProblem` is the frozen description of eq. 8.3 (corrected) for one system;
+:class:`SolverOptions` says how IPOPT runs it and how the multistart behaves.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._config import System
+from ._errors import InputError
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """How the formation NLP is solved.
+
+    Attributes
+    ----------
+    starts : int or None
+        Random starts on the first waypoint and whenever the warm start fails or lands worse
+        than a fresh start. ``None``: ``max(16, 4 n)`` (the problem gets more multimodal
+        with n: at n = 8 about one random start in five reaches the best formation).
+    refresh_starts : int
+        Fresh random starts a warm start is compared with at every later waypoint.
+    seed : int
+        Seed of the multistart's random generator.
+    max_tilt_deg : float
+        Largest cable tilt from vertical in the random initial guesses.
+    tol : float
+        IPOPT's convergence tolerance.
+    max_iter : int
+    same_cost_rtol : float
+        Candidates within this relative cost of the best are "equally good"; among them the one
+        closest to the previous formation is kept (continuity of drone identities).
+    ipopt : dict
+        Extra IPOPT options (``{"linear_solver": "mumps"}`` ...), passed through unchanged.
+    """
+
+    starts: int | None = None
+    refresh_starts: int = 1
+    seed: int = 0
+    max_tilt_deg: float = 60.0
+    tol: float = 1e-9
+    max_iter: int = 500
+    same_cost_rtol: float = 1e-6
+    ipopt: dict = field(default_factory=dict)
+
+    def starts_for(self, n: int) -> int:
+        """Multistart size for a team of ``n`` drones."""
+        return self.starts if self.starts is not None else max(16, 4 * n)
+
+    def __post_init__(self) -> None:
+        if self.starts is not None and self.starts < 1:
+            raise InputError(f"expected at least 1 start, got {self.starts}", key="starts")
+        if self.refresh_starts < 0:
+            raise InputError(f"expected refresh_starts >= 0, got {self.refresh_starts}",
+                             key="refresh_starts")
+        if not 0 < self.max_tilt_deg < 90:
+            raise InputError(f"expected 0 < max_tilt_deg < 90, got {self.max_tilt_deg}",
+                             key="max_tilt_deg")
+
+
+@dataclass(frozen=True, eq=False)
+class FormationProblem:
+    """The corrected eq. 8.3 for one system: minimise ``sum xi ||mu_i||^1.5``.
+
+    Decision variables ``x = [q_1, ..., q_n, T_1, ..., T_n]`` (3n + n); parameter
+    ``p = [q_L, vec(R_L)]`` (3 + 9, column-major) so one NLP serves every waypoint.
+
+    Attributes
+    ----------
+    system : System
+    moment_basis : ndarray, shape (k, 3)
+        Rows spanning the body-frame moment directions the attachments can produce. Directions
+        no attachment can produce (all ``r_i`` zero: a point mass; all on a line: a rod) give
+        structurally-zero constraint rows and are dropped.
+    """
+
+    system: System
+    moment_basis: np.ndarray
+
+    @classmethod
+    def from_system(cls, system: System) -> FormationProblem:
+        r = system.payload.attachments_m
+        # M = sum_i r_i x g_i = [r_1^x ... r_n^x] g: its range is the reachable moment space.
+        blocks = np.hstack([np.array([[0, -ri[2], ri[1]], [ri[2], 0, -ri[0]], [-ri[1], ri[0], 0]])
+                            for ri in r])
+        u, s, _ = np.linalg.svd(blocks)
+        scale = max(1.0, float(np.abs(r).max()))
+        k = int(np.sum(s > 1e-9 * scale))
+        return cls(system=system, moment_basis=u[:, :k].T.copy())
+
+    @property
+    def n(self) -> int:
+        return self.system.n
+
+    def parameter(self, position_m, rotation) -> np.ndarray:
+        """The NLP parameter vector ``[q_L, vec(R_L)]``, shape (12,)."""
+        return np.concatenate([np.asarray(position_m, float),
+                               np.asarray(rotation, float).reshape(-1, order="F")])

@@ -1,0 +1,316 @@
+"""Which solver runs the formation problem: IPOPT through CasADi, warm starts and multistart.
+
+:class:`FormationSolver` builds the NLP once per system and solves it for any payload pose.
+Every returned formation has been re-checked by :func:`~formation_opt._verify.verify_formation`;
+a formation that fails the check has a failing status whatever IPOPT said.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._config import System
+from ._errors import InputError
+from ._feasibility import necessary_conditions
+from ._model import (
+    attachment_points,
+    cable_forces,
+    hover_power,
+    reference_offsets,
+    thrust_vectors,
+    vertical_lower_bound,
+)
+from ._nlp import CompiledNLP, build_nlp, violations
+from ._problem import FormationProblem, SolverOptions
+from ._status import IPOPT_STATUS, Status, map_status
+from ._verify import Verification, verify_formation
+
+
+@dataclass(frozen=True, eq=False)
+class FormationResult:
+    """One waypoint's formation (scipy.optimize style: fixed fields).
+
+    Attributes
+    ----------
+    success : bool
+        Converged *and* independently verified.
+    status : Status
+    message : str
+    position_m : ndarray, shape (3,)
+        Payload position asked for.
+    rotation : ndarray, shape (3, 3)
+        Payload orientation asked for.
+    positions_m : ndarray, shape (n, 3)
+        Predicted steady-state drone positions ``q_i``.
+    references_m : ndarray, shape (n, 3)
+        References to command (eq. 8.2 offsets for ``pd``; ``q_i`` for ``integral``).
+    tensions_n : ndarray, shape (n,)
+    thrusts_n : ndarray, shape (n, 3)
+        Thrust vectors ``mu_i``.
+    power_w : ndarray, shape (n,)
+    cost_w : float
+        Total hover power ``sum xi ||mu_i||^1.5``.
+    lower_bound_w : float
+        All-vertical lower bound (DESIGN.md §1).
+    verification : Verification
+    solve_time_s : float
+        Wall time of this waypoint, all starts included.
+    starts_tried : int
+    iterations : int
+        IPOPT iterations of the kept start.
+    backend_status : str
+        IPOPT's return status of the kept start.
+    origin : str
+        "warm", "fresh" (the one fresh start a warm start is compared with), "multistart"
+        or "precheck".
+    violated : list of (violation, constraint, drones)
+        For failures: the constraints violated at IPOPT's least-infeasible point.
+    """
+
+    success: bool
+    status: Status
+    message: str
+    position_m: np.ndarray
+    rotation: np.ndarray
+    positions_m: np.ndarray
+    references_m: np.ndarray
+    tensions_n: np.ndarray
+    thrusts_n: np.ndarray
+    power_w: np.ndarray
+    cost_w: float
+    lower_bound_w: float
+    verification: Verification | None
+    solve_time_s: float
+    starts_tried: int
+    iterations: int = 0
+    backend_status: str = ""
+    origin: str = ""
+    violated: list = field(default_factory=list)
+    x: np.ndarray | None = None
+    lam_g: np.ndarray | None = None
+    lam_x: np.ndarray | None = None
+
+    @property
+    def gap(self) -> float:
+        """Relative gap to the all-vertical lower bound, ``cost / bound - 1``."""
+        return self.cost_w / self.lower_bound_w - 1.0 if self.lower_bound_w > 0 else float("nan")
+
+
+@dataclass
+class _Attempt:
+    x: np.ndarray
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+    cost: float
+    status: Status
+    backend_status: str
+    iterations: int
+    verification: Verification | None
+    origin: str
+
+    @property
+    def good(self) -> bool:
+        return self.status.success and self.verification is not None and self.verification.passed
+
+
+class FormationSolver:
+    """Solve the corrected eq. 8.3 for one system at any payload pose.
+
+    Parameters
+    ----------
+    system : System
+    options : SolverOptions, optional
+
+    Notes
+    -----
+    The NLP (and its IPOPT instances) is built once here; :meth:`solve` only changes the
+    parameter (payload pose), the initial point and the multipliers.
+    """
+
+    def __init__(self, system: System, options: SolverOptions | None = None):
+        self.system = system
+        self.options = options or SolverOptions()
+        self.problem = FormationProblem.from_system(system)
+        self.nlp: CompiledNLP = build_nlp(self.problem, self.options)
+        self.lower_bound_w, _ = vertical_lower_bound(system)
+
+    # ------------------------------------------------------------------ starts
+    def random_start(self, rng: np.random.Generator, position_m, rotation) -> np.ndarray:
+        """A random initial point ``x = [q_1..q_n, T_1..T_n]``.
+
+        Half of the starts splay the cables outward from the payload (each drone's azimuth is
+        its attachment's direction from the attachment centroid, or evenly spaced in random
+        order for a point mass, perturbed by 20 degrees); the other half draw every azimuth
+        uniformly. Tilts are uniform in solid angle up to ``max_tilt_deg``.
+        """
+        s = self.system
+        n = s.n
+        p = attachment_points(s, position_m, rotation)
+        tilt = np.arccos(rng.uniform(np.cos(np.radians(self.options.max_tilt_deg)), 1.0, n))
+        if rng.random() < 0.5:
+            h = p[:, :2] - p[:, :2].mean(axis=0)
+            if np.all(np.linalg.norm(h, axis=1) > 1e-6):
+                az = np.arctan2(h[:, 1], h[:, 0])
+            else:
+                az = rng.permutation(n) * 2 * np.pi / n + rng.uniform(0, 2 * np.pi)
+            az = az + rng.normal(0.0, np.radians(20.0), n)
+        else:
+            az = rng.uniform(0.0, 2 * np.pi, n)
+        u = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)], axis=1)
+        q = p + s.cable_lengths_m[:, None] * u
+        T = np.full(n, max(s.payload.mass_kg * s.gravity / n, 1e-3)) / np.cos(tilt)
+        return np.concatenate([q.ravel(), np.maximum(T, s.constraints.min_tension_n)])
+
+    def _run(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
+        solver = self.nlp.warm if which == "warm" else self.nlp.cold
+        kw = dict(x0=x0, p=par, lbx=self.nlp.lbx, ubx=self.nlp.ubx, lbg=self.nlp.lbg, ubg=self.nlp.ubg)
+        if lam_g is not None:
+            kw.update(lam_g0=lam_g, lam_x0=lam_x)
+        sol = solver(**kw)
+        st = solver.stats()
+        backend = str(st.get("return_status", "unknown"))
+        status = map_status(IPOPT_STATUS, backend, "IPOPT")
+        x = np.asarray(sol["x"]).ravel()
+        att = _Attempt(x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
+                       cost=float(sol["f"]), status=status, backend_status=backend,
+                       iterations=int(st.get("iter_count", 0)), verification=None, origin=origin)
+        if status.success:
+            n = self.system.n
+            att.verification = verify_formation(self.system, par[:3], par[3:].reshape(3, 3, order="F"),
+                                                x[:3 * n].reshape(n, 3), x[3 * n:])
+        return att
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, position_m, rotation=None, *, warm: FormationResult | None = None,
+              starts: int | None = None, rng: np.random.Generator | None = None,
+              previous_positions_m=None) -> FormationResult:
+        """Minimum-power formation at payload pose ``(position_m, rotation)``.
+
+        Parameters
+        ----------
+        position_m : array_like, shape (3,)
+        rotation : array_like, shape (3, 3), optional
+            Payload orientation (identity by default).
+        warm : FormationResult, optional
+            A previous (nearby) solution: warm start from it. It is compared with
+            ``options.refresh_starts`` fresh starts; when the warm start fails or lands worse, a full multistart runs.
+        starts : int, optional
+            Number of random starts of the multistart (default ``options.starts``).
+        rng : numpy.random.Generator, optional
+            Default: seeded with ``options.seed``.
+        previous_positions_m : array_like, shape (n, 3), optional
+            Among equally good candidates keep the one closest to these (defaults to ``warm``'s).
+
+        Returns
+        -------
+        FormationResult
+        """
+        t0 = time.perf_counter()
+        pos = np.asarray(position_m, float)
+        R = np.eye(3) if rotation is None else np.asarray(rotation, float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            raise InputError(f"expected a finite payload position of shape (3,), got {position_m!r}",
+                             key="position")
+        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-8) or np.linalg.det(R) < 0:
+            raise InputError("expected a proper rotation matrix (orthonormal, det +1)", key="rotation")
+        starts = self.options.starts_for(self.system.n) if starts is None else int(starts)
+        rng = rng if rng is not None else np.random.default_rng(self.options.seed)
+        par = self.problem.parameter(pos, R)
+        prev = previous_positions_m if previous_positions_m is not None else (
+            warm.positions_m if warm is not None and warm.x is not None else None)
+
+        reasons = necessary_conditions(self.system, pos, R)
+        if reasons:
+            return self._failure(pos, R, Status.INFEASIBLE, "; ".join(reasons), [], 0, t0, "precheck")
+
+        attempts: list[_Attempt] = []
+        need_multistart = warm is None or warm.x is None
+        if not need_multistart:
+            a = self._run("warm", warm.x, par, warm.lam_g, warm.lam_x, origin="warm")
+            attempts.append(a)
+            fresh = [self._run("cold", self.random_start(rng, pos, R), par, origin="fresh")
+                     for _ in range(self.options.refresh_starts)]
+            attempts.extend(fresh)
+            better = [f for f in fresh if f.good and f.cost < a.cost * (1 - self.options.same_cost_rtol)]
+            if not a.good or better:
+                need_multistart = True
+        if need_multistart:
+            for _ in range(starts):
+                attempts.append(self._run("cold", self.random_start(rng, pos, R), par, origin="multistart"))
+        return self._pick(attempts, pos, R, par, prev, t0)
+
+    def _pick(self, attempts, pos, R, par, prev, t0) -> FormationResult:
+        good = [a for a in attempts if a.good]
+        n = self.system.n
+        if good:
+            best_cost = min(a.cost for a in good)
+            tied = [a for a in good if a.cost <= best_cost * (1 + self.options.same_cost_rtol) + 1e-12]
+            if prev is not None:
+                prev = np.asarray(prev, float)
+                tied.sort(key=lambda a: float(np.sum((a.x[:3 * n].reshape(n, 3) - prev) ** 2)))
+            else:
+                tied.sort(key=lambda a: a.cost)
+            return self._result(tied[0], pos, R, len(attempts), t0)
+        # No verified candidate: report the least-infeasible point and what it violates.
+        claimed = [a for a in attempts if a.status.success]
+        if claimed:
+            a = min(claimed, key=lambda a: a.verification.worst_residual)
+            msg = (f"IPOPT reported {a.backend_status} but the formation failed verification: "
+                   f"{a.verification.describe()}")
+            res = self._result(a, pos, R, len(attempts), t0)
+            return _replace(res, success=False, status=Status.VERIFICATION_FAILED, message=msg)
+        scored = [(violations(self.nlp, a.x, par), a) for a in attempts]
+        viol, a = min(scored, key=lambda va: va[0][0][0] if va[0] else 0.0)
+        status = Status.INFEASIBLE if all(x.status is Status.INFEASIBLE for x in attempts) else a.status
+        names = self.system.names
+        top = [f"{name} ({', '.join(names[d] for d in dr)}) violated by {v:.3g}"
+               for v, name, dr in viol[:3]]
+        msg = (f"no feasible formation found from {len(attempts)} starts "
+               f"(IPOPT: {a.backend_status}); binding at the least-infeasible point: "
+               + ("; ".join(top) if top else "none identified"))
+        return self._failure(pos, R, status, msg, viol, len(attempts), t0, a.origin, a)
+
+    def _result(self, a: _Attempt, pos, R, tried: int, t0: float) -> FormationResult:
+        s = self.system
+        n = s.n
+        q = a.x[:3 * n].reshape(n, 3)
+        T = a.x[3 * n:]
+        f = cable_forces(s, q, T, attachment_points(s, pos, R))
+        mu = thrust_vectors(s, f)
+        qref = q - reference_offsets(s.controller, f)
+        ver = verify_formation(s, pos, R, q, T, qref)
+        power = hover_power(s, mu)
+        ok = a.status.success and ver.passed
+        status = a.status if ok else Status.VERIFICATION_FAILED
+        msg = f"{a.backend_status}; {ver.describe()}" if ok else f"verification failed: {ver.describe()}"
+        return FormationResult(
+            success=ok, status=status, message=msg, position_m=pos, rotation=R, positions_m=q,
+            references_m=qref, tensions_n=T, thrusts_n=mu, power_w=power, cost_w=float(power.sum()),
+            lower_bound_w=self.lower_bound_w, verification=ver,
+            solve_time_s=time.perf_counter() - t0, starts_tried=tried, iterations=a.iterations,
+            backend_status=a.backend_status, origin=a.origin, x=a.x, lam_g=a.lam_g, lam_x=a.lam_x)
+
+    def _failure(self, pos, R, status, msg, viol, tried, t0, origin, a: _Attempt | None = None) -> FormationResult:
+        n = self.system.n
+        nan3 = np.full((n, 3), np.nan)
+        return FormationResult(
+            success=False, status=status, message=msg, position_m=pos, rotation=R, positions_m=nan3,
+            references_m=nan3, tensions_n=np.full(n, np.nan), thrusts_n=nan3, power_w=np.full(n, np.nan),
+            cost_w=float("nan"), lower_bound_w=self.lower_bound_w, verification=None,
+            solve_time_s=time.perf_counter() - t0, starts_tried=tried,
+            iterations=a.iterations if a else 0, backend_status=a.backend_status if a else "",
+            origin=origin, violated=viol, x=None)
+
+
+def _replace(res: FormationResult, **kw) -> FormationResult:
+    from dataclasses import replace
+    return replace(res, **kw)
+
+
+def solve_formation(system: System, position_m, rotation=None, options: SolverOptions | None = None,
+                    **kwargs) -> FormationResult:
+    """One-shot convenience: build a :class:`FormationSolver` and solve one pose."""
+    return FormationSolver(system, options).solve(position_m, rotation, **kwargs)

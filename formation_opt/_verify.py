@@ -1,0 +1,142 @@
+"""Independent verification of a formation against the physics (numpy only, no CasADi).
+
+A solver's "success" is not proof: every formation is re-checked here before it is written.
+Residuals are in SI units (m, N, N m); a formation passes when every residual is within its
+tolerance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._config import System
+from ._model import (
+    E_Z,
+    attachment_points,
+    cable_forces,
+    forces_from_offsets,
+    hover_power,
+    thrust_vectors,
+)
+
+# Default tolerances (SI). IPOPT runs at tol 1e-9 on a well-scaled problem, so these leave a
+# margin of about three orders of magnitude.
+TOL_LENGTH_M = 1e-5
+TOL_FORCE_N = 1e-5
+TOL_MOMENT_NM = 1e-5
+
+
+@dataclass(frozen=True)
+class Verification:
+    """Outcome of :func:`verify_formation`.
+
+    Attributes
+    ----------
+    passed : bool
+    residuals : dict[str, float]
+        Worst violation of each check, in its SI unit (0 when satisfied).
+    tolerances : dict[str, float]
+    failed : list[str]
+        Names of the checks whose residual exceeds the tolerance, worst (relative) first.
+    """
+
+    passed: bool
+    residuals: dict[str, float]
+    tolerances: dict[str, float]
+    failed: list[str] = field(default_factory=list)
+
+    @property
+    def worst_residual(self) -> float:
+        """Largest residual over all checks (SI units mixed; see ``residuals``)."""
+        return max(self.residuals.values()) if self.residuals else 0.0
+
+    def describe(self) -> str:
+        if self.passed:
+            return "verified"
+        return "; ".join(f"{k} violated by {self.residuals[k]:.3g} (tol {self.tolerances[k]:.1g})"
+                         for k in self.failed)
+
+
+def verify_formation(system: System, position_m, rotation, positions_m, tensions_n,
+                     references_m=None, *, length_tol: float = TOL_LENGTH_M,
+                     force_tol: float = TOL_FORCE_N) -> Verification:
+    """Check one formation against force and moment balance, cables, thrust and distances.
+
+    Parameters
+    ----------
+    system : System
+    position_m : array_like, shape (3,)
+        Payload position ``q_L``.
+    rotation : array_like, shape (3, 3)
+        Payload orientation ``R_L``.
+    positions_m : array_like, shape (n, 3)
+        Drone positions ``q_i``.
+    tensions_n : array_like, shape (n,)
+        Cable tensions ``T_i``.
+    references_m : array_like, shape (n, 3), optional
+        Commanded references; when given, the steady-state controller relation 8.2 is checked.
+
+    Returns
+    -------
+    Verification
+    """
+    q = np.asarray(positions_m, float)
+    T = np.asarray(tensions_n, float)
+    R = np.asarray(rotation, float)
+    n = system.n
+    res: dict[str, float] = {}
+    tol: dict[str, float] = {}
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(T))):
+        return Verification(False, {"finite": float("inf")}, {"finite": 0.0}, ["finite"])
+
+    p = attachment_points(system, position_m, R)
+    L = system.cable_lengths_m
+    c = q - p
+    clen = np.linalg.norm(c, axis=1)
+    res["cable_length"] = float(np.max(np.abs(clen - L)))
+    tol["cable_length"] = length_tol
+    f = cable_forces(system, q, T, p)
+    res["force_balance"] = float(np.linalg.norm(f.sum(axis=0) - system.payload.mass_kg * system.gravity * E_Z))
+    tol["force_balance"] = force_tol
+    arm = p - np.asarray(position_m, float)[None, :]
+    res["moment_balance"] = float(np.linalg.norm(np.cross(arm, f).sum(axis=0)))
+    tol["moment_balance"] = TOL_MOMENT_NM
+    res["tension_min"] = float(max(0.0, system.constraints.min_tension_n - T.min()))
+    tol["tension_min"] = force_tol
+    mu = thrust_vectors(system, f)
+    res["thrust_limit"] = float(max(0.0, np.max(np.linalg.norm(mu, axis=1) - system.max_thrusts_n)))
+    tol["thrust_limit"] = force_tol
+    ds = system.constraints.safe_distance_m
+    worst_d = 0.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            worst_d = max(worst_d, ds[i, j] - float(np.linalg.norm(q[i] - q[j])))
+    res["safe_distance"] = max(0.0, worst_d)
+    tol["safe_distance"] = length_tol
+    cons = system.constraints
+    if cons.equal_altitude:
+        res["equal_altitude"] = float(np.ptp(q[:, 2]))
+        tol["equal_altitude"] = length_tol
+    if cons.min_altitude_m is not None:
+        res["min_altitude"] = float(max(0.0, cons.min_altitude_m - q[:, 2].min()))
+        tol["min_altitude"] = length_tol
+    if cons.max_altitude_m is not None:
+        res["max_altitude"] = float(max(0.0, q[:, 2].max() - cons.max_altitude_m))
+        tol["max_altitude"] = length_tol
+    if references_m is not None:
+        qt = q - np.asarray(references_m, float)
+        if system.controller.model == "integral":
+            res["controller_8_2"] = float(np.max(np.abs(qt)))
+            tol["controller_8_2"] = length_tol
+        else:
+            # 8.2: mu_i = m_i g z - K_p qt_i - sum_j K_p_ij (qt_i - qt_j)
+            mu_ctrl = thrust_vectors(system, forces_from_offsets(system.controller, qt))
+            res["controller_8_2"] = float(np.max(np.linalg.norm(mu_ctrl - mu, axis=1)))
+            tol["controller_8_2"] = force_tol
+    power = hover_power(system, mu)
+    if not np.all(np.isfinite(power)):
+        res["finite"], tol["finite"] = float("inf"), 0.0
+    failed = sorted((k for k in res if res[k] > tol[k]), key=lambda k: -res[k] / max(tol[k], 1e-300))
+    return Verification(not failed, res, tol, failed)
