@@ -144,8 +144,12 @@ def build_nlp(problem: FormationProblem, options: SolverOptions) -> CompiledNLP:
         lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg), groups=tuple(groups))
 
 
-def violations(nlp: CompiledNLP, x: np.ndarray, par: np.ndarray) -> list[tuple[float, str, tuple[int, ...]]]:
+def violations(nlp: CompiledNLP, x: np.ndarray, par: np.ndarray, active_tol: float = 1e-6
+               ) -> list[tuple[float, str, tuple[int, ...]]]:
     """Constraint violations at ``x`` in (approximate) SI units, largest first.
+
+    Inequalities (and bounds) that are active at ``x`` (within ``active_tol``) follow with a
+    violation of 0: at a least-infeasible point they are the constraints that block the rest.
 
     Returns
     -------
@@ -158,11 +162,30 @@ def violations(nlp: CompiledNLP, x: np.ndarray, par: np.ndarray) -> list[tuple[f
         lo, hi = nlp.lbg[grp.rows], nlp.ubg[grp.rows]
         v = np.maximum(lo - vals, 0.0) + np.maximum(vals - hi, 0.0)
         for k, vk in enumerate(v * grp.unit_scale):
-            if vk > 0:
+            if vk > active_tol:
                 out.append((float(vk), grp.name, grp.drones[k]))
+            elif grp.kind != "eq" and min(abs(vals[k] - lo[k]), abs(vals[k] - hi[k])) < active_tol:
+                out.append((0.0, grp.name, grp.drones[k]))
     n = nlp.problem.n
     bx = np.maximum(nlp.lbx - x, 0.0) + np.maximum(x - nlp.ubx, 0.0)
-    for idx in np.nonzero(bx > 0)[0]:
+    near = np.minimum(np.abs(x - nlp.lbx), np.abs(x - nlp.ubx)) < active_tol
+    for idx in np.nonzero((bx > active_tol) | near)[0]:
         name = "tension_min" if idx >= 3 * n else "altitude_bounds"
-        out.append((float(bx[idx]), name, (int(idx - 3 * n) if idx >= 3 * n else int(idx // 3),)))
-    return sorted(out, reverse=True)
+        out.append((float(bx[idx]) if bx[idx] > active_tol else 0.0, name,
+                    (int(idx - 3 * n) if idx >= 3 * n else int(idx // 3),)))
+    return sorted(out, key=lambda t: -t[0])
+
+
+def describe_violations(viol, names: list[str], limit: int = 4) -> str:
+    """Sentence naming what is violated and which inequalities block it."""
+    def who(dr):
+        return ", ".join(names[d] for d in dr)
+    bad = [f"{g} ({who(d)}) violated by {v:.3g}" for v, g, d in viol if v > 0][:limit]
+    active: dict[str, list[str]] = {}
+    for v, g, d in viol:
+        if v == 0:
+            active.setdefault(g, []).append(who(d))
+    txt = "; ".join(bad) if bad else "no constraint clearly violated"
+    if active:
+        txt += "; binding: " + "; ".join(f"{g} of {' / '.join(ds[:6])}" for g, ds in active.items())
+    return txt

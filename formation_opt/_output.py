@@ -115,6 +115,11 @@ def plot_formations(system: System, mission: MissionResult):
                 ax2.plot(q[0] + radius[i] * np.cos(th), q[1] + radius[i] * np.sin(th),
                          color=colors[i], lw=0.6, ls="--")
         ax2.annotate(f"wp{k}", w.position_m[:2], fontsize=8, color="0.3")
+    pts = [attachment_points(system, w.position_m, w.rotation) for w in system.waypoints]
+    pts += [f.positions_m for f in mission.formations if f.success]
+    pts += [f.references_m for f in mission.formations if f.success]
+    span = np.ptp(np.vstack(pts), axis=0)
+    ax3.set_box_aspect(np.maximum(span, 0.25 * span.max()))
     ax3.set_xlabel("x [m]")
     ax3.set_ylabel("y [m]")
     ax3.set_zlabel("z [m]")

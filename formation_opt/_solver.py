@@ -23,7 +23,7 @@ from ._model import (
     thrust_vectors,
     vertical_lower_bound,
 )
-from ._nlp import CompiledNLP, build_nlp, violations
+from ._nlp import CompiledNLP, build_nlp, describe_violations, violations
 from ._problem import FormationProblem, SolverOptions
 from ._status import IPOPT_STATUS, Status, map_status
 from ._verify import Verification, verify_formation
@@ -263,14 +263,11 @@ class FormationSolver:
             res = self._result(a, pos, R, len(attempts), t0)
             return _replace(res, success=False, status=Status.VERIFICATION_FAILED, message=msg)
         scored = [(violations(self.nlp, a.x, par), a) for a in attempts]
-        viol, a = min(scored, key=lambda va: va[0][0][0] if va[0] else 0.0)
+        viol, a = min(scored, key=lambda va: sum(v for v, _, _ in va[0]))
         status = Status.INFEASIBLE if all(x.status is Status.INFEASIBLE for x in attempts) else a.status
-        names = self.system.names
-        top = [f"{name} ({', '.join(names[d] for d in dr)}) violated by {v:.3g}"
-               for v, name, dr in viol[:3]]
         msg = (f"no feasible formation found from {len(attempts)} starts "
-               f"(IPOPT: {a.backend_status}); binding at the least-infeasible point: "
-               + ("; ".join(top) if top else "none identified"))
+               f"(IPOPT: {a.backend_status}); at the least-infeasible point: "
+               + describe_violations(viol, self.system.names))
         return self._failure(pos, R, status, msg, viol, len(attempts), t0, a.origin, a)
 
     def _result(self, a: _Attempt, pos, R, tried: int, t0: float) -> FormationResult:

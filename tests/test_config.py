@@ -1,0 +1,109 @@
+"""The system model refuses malformed or non-physical input before any solve."""
+
+import copy
+
+import numpy as np
+import pytest
+import yaml
+
+import formation_opt as fo
+from formation_opt import InputError
+
+from conftest import DATA
+
+BASE = yaml.safe_load(open(DATA / "point_mass_ch8.yaml"))
+
+
+def load(mod):
+    d = copy.deepcopy(BASE)
+    mod(d)
+    return fo.system_from_dict(d, "mission.yaml")
+
+
+def test_bundled_examples_load():
+    for f in sorted(DATA.glob("*.yaml")):
+        data = yaml.safe_load(open(f))
+        if "drones" in data and "mission" in data:
+            s = fo.load_system(f, require_mission=True)
+            assert s.n >= 3 and len(s.waypoints) >= 1
+
+
+def test_point_mass_example_values():
+    s = fo.load_system(DATA / "point_mass_ch8.yaml")
+    np.testing.assert_allclose(s.cable_lengths_m, [1.65, 1.02, 0.98])
+    np.testing.assert_allclose(s.masses_kg, [0.67] * 3)
+    assert s.payload.mass_kg == 0.41
+    assert s.constraints.equal_altitude
+    np.testing.assert_allclose(s.controller.kp[1], np.diag([9, 6, 9]))
+    np.testing.assert_allclose(s.controller.kp_coupling[0, 1], 2.25 * np.eye(3))
+    np.testing.assert_allclose(s.controller.kp_coupling[1, 1], 0.0)
+    with pytest.raises(ValueError):  # stored arrays are read-only
+        s.payload.attachments_m[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("mod, key, words", [
+    (lambda d: d["drones"][1].__setitem__("mass", -0.67), "drones[1].mass", "positive"),
+    (lambda d: d["drones"][0].__setitem__("mass", float("nan")), "drones[0].mass", "finite"),
+    (lambda d: d["drones"][2].__setitem__("cable_length", 0), "drones[2].cable_length", "positive"),
+    (lambda d: d["drones"][0].__setitem__("mass", "heavy"), "drones[0].mass", "number"),
+    (lambda d: d["drones"][0].pop("max_thrust"), "drones[0].max_thrust", "missing"),
+    (lambda d: d["drones"][0].__setitem__("cable_lenght", 1.0), "drones[0].cable_lenght", "cable_length"),
+    (lambda d: d.__setitem__("contraints", {}), "contraints", "constraints"),
+    (lambda d: d["payload"].__setitem__("attachments", [[0, 0, 0]] * 2), "payload.attachments", "3 attachment"),
+    (lambda d: d["payload"].__setitem__("attachments", [[0, 0]] * 3), "payload.attachments", "3 numbers"),
+    (lambda d: d["payload"].__setitem__("mass", 0), "payload.mass", "positive"),
+    (lambda d: d["controller"].__setitem__("kp", [[1, 2], [3, 4]]), "controller.kp", "3x3"),
+    (lambda d: d["controller"].__setitem__("kp", [9, -6, 9]), "controller.kp", "positive definite"),
+    (lambda d: d["controller"].__setitem__("model", "pid"), "controller.model", "'pd' or 'integral'"),
+    (lambda d: d["controller"].__setitem__("delay", -0.1), "controller.delay", "non-negative"),
+    (lambda d: d["constraints"].__setitem__("safe_distance", [[0, 1], [1, 0]]), "constraints.safe_distance", "3 x 3"),
+    (lambda d: d["constraints"].__setitem__("equal_altitude", "yes"), "constraints.equal_altitude", "true or false"),
+    (lambda d: d["mission"]["waypoints"][0].__setitem__("position", [0, 0]), "mission.waypoints[0].position", "shape"),
+    (lambda d: d["mission"]["waypoints"].append({"t": 0.0, "position": [0, 0, 1]}), "mission.waypoints[1].t", "increase"),
+    (lambda d: d["drones"].__setitem__(1, dict(d["drones"][0])), "drones", "unique"),
+    (lambda d: d.__setitem__("gravity", 0), "gravity", "positive"),
+])
+def test_bad_input_names_key(mod, key, words):
+    with pytest.raises(InputError) as exc:
+        load(mod)
+    msg = str(exc.value)
+    assert msg.startswith("mission.yaml: "), msg
+    assert exc.value.key == key, msg
+    assert words in msg, msg
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(InputError, match="file not found"):
+        fo.load_system(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("drones: [ {name: a\n")
+    with pytest.raises(InputError, match=r"bad.yaml: line \d+"):
+        fo.load_system(bad)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    with pytest.raises(InputError, match="empty"):
+        fo.load_system(empty)
+
+
+def test_per_drone_gains_and_graph():
+    def mod(d):
+        d["drones"][0]["kp"] = [[10, 1, 0], [1, 10, 0], [0, 0, 10]]
+        d["drones"][2]["delay"] = 0.08
+        d["controller"]["graph"] = [[0, 1, 0], [1, 0, 1], [0, 1, 0]]
+    s = load(mod)
+    np.testing.assert_allclose(s.controller.kp[0], [[10, 1, 0], [1, 10, 0], [0, 0, 10]])
+    np.testing.assert_allclose(s.controller.delay_s, [0.04, 0.04, 0.08])
+    np.testing.assert_allclose(s.controller.kp_coupling[0, 2], 0.0)
+    np.testing.assert_allclose(s.controller.kp_coupling[1, 2], 2.25 * np.eye(3))
+
+
+def test_rotations_roundtrip():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        rpy = rng.uniform([-80, -80, -170], [80, 80, 170])
+        R = fo.rpy_to_matrix(rpy)
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(fo.matrix_to_rpy(R), rpy, atol=1e-9)
+        np.testing.assert_allclose(fo.quat_to_matrix(fo.matrix_to_quat(R)), R, atol=1e-12)
+    # R = Rz(yaw) Ry(pitch) Rx(roll): a pure yaw of 90 deg maps x to y
+    np.testing.assert_allclose(fo.rpy_to_matrix([0, 0, 90]) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
