@@ -186,7 +186,7 @@ class FormationSolver:
     # ------------------------------------------------------------------ solve
     def solve(self, position_m, rotation=None, *, warm: FormationResult | None = None,
               starts: int | None = None, rng: np.random.Generator | None = None,
-              previous_positions_m=None) -> FormationResult:
+              previous_positions_m=None, refresh: int | None = None) -> FormationResult:
         """Minimum-power formation at payload pose ``(position_m, rotation)``.
 
         Parameters
@@ -203,6 +203,9 @@ class FormationSolver:
             Default: seeded with ``options.seed``.
         previous_positions_m : array_like, shape (n, 3), optional
             Among equally good candidates keep the one closest to these (defaults to ``warm``'s).
+        refresh : int, optional
+            Fresh starts to compare a warm start with (default ``options.refresh_starts``);
+            0 for pure continuation along a densely sampled path.
 
         Returns
         -------
@@ -232,7 +235,7 @@ class FormationSolver:
             a = self._run("warm", warm.x, par, warm.lam_g, warm.lam_x, origin="warm")
             attempts.append(a)
             fresh = [self._run("cold", self.random_start(rng, pos, R), par, origin="fresh")
-                     for _ in range(self.options.refresh_starts)]
+                     for _ in range(self.options.refresh_starts if refresh is None else refresh)]
             attempts.extend(fresh)
             better = [f for f in fresh if f.good and f.cost < a.cost * (1 - self.options.same_cost_rtol)]
             if not a.good or better:

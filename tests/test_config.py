@@ -7,9 +7,8 @@ import pytest
 import yaml
 
 import formation_opt as fo
-from formation_opt import InputError
-
 from conftest import DATA
+from formation_opt import InputError
 
 BASE = yaml.safe_load(open(DATA / "point_mass_ch8.yaml"))
 

@@ -1,6 +1,5 @@
 """Formation solver: the seed's point-mass experiment, verification, multistart, warm starts."""
 
-import copy
 
 import numpy as np
 import pytest
@@ -9,9 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import formation_opt as fo
-from formation_opt import Status
-
 from conftest import DATA
+from formation_opt import Status
 
 POINT_MASS = fo.load_system(DATA / "point_mass_ch8.yaml")
 
