@@ -14,6 +14,7 @@ from ._config import (
     read_yaml,
     system_from_dict,
 )
+from ._crazyswarm import read_crazyswarm
 from ._errors import InputError, SolverError
 from ._feasibility import necessary_conditions
 from ._mission import MissionResult, audit_mission, solve_mission
@@ -31,6 +32,9 @@ from ._problem import FormationProblem, SolverOptions
 from ._rotation import matrix_to_quat, matrix_to_rpy, quat_to_matrix, rpy_to_matrix, slerp
 from ._solver import FormationResult, FormationSolver, solve_formation
 from ._status import Status
+from ._traj_output import TrajectoryReport, write_trajectories
+from ._trajectory import TrajectoryOptions
+from ._trajectory import parse_options as parse_trajectory_options
 from ._verify import Verification, verify_formation
 
 __version__ = "0.1.0"
@@ -45,5 +49,7 @@ __all__ = [
     "necessary_conditions", "FormationProblem", "SolverOptions", "FormationResult",
     "FormationSolver", "solve_formation", "Verification", "verify_formation",
     "MissionResult", "audit_mission", "solve_mission",
+    "TrajectoryReport", "TrajectoryOptions", "parse_trajectory_options",
+    "write_trajectories", "read_crazyswarm",
     "__version__",
 ]

@@ -12,6 +12,8 @@ from ._mission import solve_mission
 from ._output import terminal_summary, write_outputs
 from ._problem import SolverOptions
 from ._solver import FormationSolver
+from ._traj_output import write_trajectories
+from ._trajectory import parse_options as parse_trajectory_options
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 DEFAULT_MISSION = DATA_DIR / "point_mass_ch8.yaml"
@@ -33,6 +35,8 @@ def run_solve(args: argparse.Namespace) -> int:
     if args.audit < 0:
         raise InputError(f"expected --audit >= 0, got {args.audit}", key="--audit")
     system = load_system(path, require_mission=True)
+    if not args.no_trajectory:
+        parse_trajectory_options(system)  # a bad trajectory: section is refused before solving
     if args.refresh < 0:
         raise InputError(f"expected --refresh >= 0, got {args.refresh}", key="--refresh")
     options = SolverOptions(starts=args.starts, refresh_starts=args.refresh, seed=args.seed)
@@ -54,8 +58,10 @@ def run_solve(args: argparse.Namespace) -> int:
             print(f"trajectory: {traj_report.message}")
             for w in traj_report.warnings:
                 print(f"warning: {w}")
-        print(f"wrote {len(files)} files to {Path(args.outdir)}/: "
-              + ", ".join(sorted({Path(f).name for f in files})[:8]))
+        out = Path(args.outdir)
+        rel = sorted({str(Path(f).resolve().relative_to(out.resolve())) for f in files})
+        shown = ", ".join(rel[:10]) + (f", ... ({len(rel) - 10} more)" if len(rel) > 10 else "")
+        print(f"wrote {len(rel)} files to {out}/: {shown}")
     if not mission.success:
         for k in mission.failed:
             print(f"waypoint {k} (t = {system.waypoints[k].t_s:g} s): "
@@ -69,8 +75,4 @@ def run_solve(args: argparse.Namespace) -> int:
 
 
 def _trajectories(system, mission, outdir, solver, progress):
-    try:
-        from ._traj_output import write_trajectories
-    except ImportError:  # trajectory export not available in this build
-        return None
     return write_trajectories(system, mission, outdir, solver=solver, progress=progress)

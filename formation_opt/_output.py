@@ -119,12 +119,13 @@ def plot_formations(system: System, mission: MissionResult):
     pts += [f.positions_m for f in mission.formations if f.success]
     pts += [f.references_m for f in mission.formations if f.success]
     span = np.ptp(np.vstack(pts), axis=0)
-    ax3.set_box_aspect(np.maximum(span, 0.25 * span.max()))
+    if span.max() > 1e-9:
+        ax3.set_box_aspect(np.maximum(span, 0.25 * span.max()))
     ax3.set_xlabel("x [m]")
     ax3.set_ylabel("y [m]")
     ax3.set_zlabel("z [m]")
     ax3.set_title("formations (o drone, x reference, lines: cables)")
-    if system.n <= 12:
+    if system.n <= 12 and any(f.success for f in mission.formations):
         ax3.legend(loc="upper left", fontsize=7)
     ax2.set_aspect("equal", adjustable="datalim")
     ax2.set_xlabel("x [m]")

@@ -109,11 +109,9 @@ def verify_formation(system: System, position_m, rotation, positions_m, tensions
     res["thrust_limit"] = float(max(0.0, np.max(np.linalg.norm(mu, axis=1) - system.max_thrusts_n)))
     tol["thrust_limit"] = force_tol
     ds = system.constraints.safe_distance_m
-    worst_d = 0.0
-    for i in range(n):
-        for j in range(i + 1, n):
-            worst_d = max(worst_d, ds[i, j] - float(np.linalg.norm(q[i] - q[j])))
-    res["safe_distance"] = max(0.0, worst_d)
+    iu = np.triu_indices(n, 1)
+    dist = np.linalg.norm(q[:, None, :] - q[None, :, :], axis=2)[iu]
+    res["safe_distance"] = float(max(0.0, np.max(ds[iu] - dist, initial=0.0)))
     tol["safe_distance"] = length_tol
     cons = system.constraints
     if cons.equal_altitude:

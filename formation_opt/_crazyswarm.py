@@ -1,0 +1,112 @@
+"""The Crazyswarm piecewise-polynomial trajectory format (DESIGN.md §3).
+
+One CSV per drone, header ``Duration,x^0,...,x^7,y^0,...,y^7,z^0,...,z^7,yaw^0,...,yaw^7``, one
+row per piece: its duration in seconds, then 8 ascending coefficients per axis in *local* piece
+time (seconds from the start of the piece). Yaw is in radians. The files hold the *reference*
+each drone is commanded (like trajectory.csv), in absolute world coordinates: start them with
+``startTrajectory(..., relative=False)``.
+
+Loaders in that ecosystem read columns by position and fail on a one-row file, so at least two
+pieces are always written; the Crazyflie firmware holds about 31 pieces per drone, so a longer
+file gets a warning.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ._errors import InputError
+from ._io import atomic_write_csv
+from ._polynomial import PiecewisePoly
+
+AXES = ("x", "y", "z", "yaw")
+DEGREE = 7
+HEADER = ["Duration"] + [f"{a}^{k}" for a in AXES for k in range(DEGREE + 1)]
+MAX_PIECES = 31
+MIN_PIECES = 2
+
+
+def safe_name(name: str) -> str:
+    """A file-name-safe version of a drone name (letters, digits, ``-``, ``_``, ``.``)."""
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(name)).strip("._")
+    return s or "drone"
+
+
+def to_frame(poly: PiecewisePoly) -> pd.DataFrame:
+    """The rows of one drone's file.
+
+    Parameters
+    ----------
+    poly : PiecewisePoly
+        Axes (x, y, z, yaw), coefficients of degree <= 7 in local seconds.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns :data:`HEADER`, one row per piece.
+    """
+    P, D, K = poly.coeffs.shape
+    if D != 4 or K > DEGREE + 1:
+        raise ValueError(f"expected 4 axes of degree <= 7, got coefficients of shape {poly.coeffs.shape}")
+    c = np.zeros((P, 4, DEGREE + 1))
+    c[:, :, :K] = poly.coeffs
+    data = np.column_stack([poly.durations, c.reshape(P, -1)])
+    return pd.DataFrame(data, columns=HEADER)
+
+
+def write_crazyswarm(path: str | os.PathLike, poly: PiecewisePoly) -> Path:
+    """Write one drone's file atomically (at least :data:`MIN_PIECES` rows).
+
+    Raises
+    ------
+    ValueError
+        For fewer than two pieces (the one-piece trap) or a non-positive duration.
+    """
+    if poly.n_pieces < MIN_PIECES:
+        raise ValueError(f"a Crazyswarm file needs at least {MIN_PIECES} pieces, got {poly.n_pieces}")
+    if not np.all(poly.durations > 0):
+        raise ValueError("every piece needs a positive duration")
+    return atomic_write_csv(path, to_frame(poly), float_format="%.15g")
+
+
+def read_crazyswarm(path: str | os.PathLike) -> PiecewisePoly:
+    """Read a file in this format back (columns by name; yaw may be missing).
+
+    Raises
+    ------
+    InputError
+        A missing file or column, or a non-positive duration.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("file not found", source=str(path))
+    df = pd.read_csv(p)
+    missing = [c for c in HEADER[:25] if c not in df.columns]
+    if missing:
+        raise InputError(f"missing columns: {', '.join(missing)}", source=str(path))
+    dur = df["Duration"].to_numpy(float)
+    if not np.all(dur > 0):
+        raise InputError("every Duration must be positive", source=str(path), key="Duration")
+    c = np.zeros((len(df), 4, DEGREE + 1))
+    for a, ax in enumerate(AXES):
+        for k in range(DEGREE + 1):
+            col = f"{ax}^{k}"
+            if col in df.columns:
+                c[:, a, k] = df[col].to_numpy(float)
+    return PiecewisePoly(dur, c)
+
+
+def piece_warnings(names: list[str], n_pieces: list[int]) -> list[str]:
+    """Warnings for drones whose files exceed the firmware's ~31 pieces."""
+    out = []
+    for name, k in zip(names, n_pieces):
+        if k > MAX_PIECES:
+            out.append(f"{name}: {k} polynomial pieces; the Crazyflie firmware holds about "
+                       f"{MAX_PIECES} per drone: split the mission into uploads of <= "
+                       f"{MAX_PIECES} pieces, or use fewer waypoints / pieces_per_segment")
+    return out

@@ -1,0 +1,579 @@
+"""Reference trajectories between formations: options, continuation, fitting and time stretching.
+
+Between waypoints k and k+1 the payload pose follows one rest-to-rest timing law ``s(tau)``
+(:func:`~formation_opt._polynomial.timing_law`, ``tau = (t - t_k) / T_k``): position
+``q_L(s) = q_L,k + s (q_L,k+1 - q_L,k)``, orientation ``slerp(Q_k, Q_k+1, s)``. Straight
+interpolation of two formations is not a valid formation in between (cable lengths, safe
+distance), so verified formations are solved along the path by continuation (warm started at
+``intermediate`` interior values of ``s``; refined where a formation jumps), and each drone's
+reference ``r_i(s)`` is interpolated through them (a quintic spline in ``s``). The reference in
+time, ``r_i(s(tau))``, is then approximated by degree-7 Hermite pieces (value, velocity,
+acceleration and jerk matched at the piece knots, so C3 and exactly at rest at every waypoint
+for ``min_snap``). A segment is stretched (``T_k`` increased; later waypoints shift) when the
+reference would exceed ``max_speed`` or ``max_accel``, or a drone's quasi-static thrust plus
+``m_i a_i`` would exceed its thrust limit. The dense check of the result is in
+:mod:`formation_opt._traj_output`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._config import System
+from ._errors import InputError
+from ._mission import MissionResult
+from ._polynomial import (
+    SHAPES,
+    PiecewisePoly,
+    PosePath,
+    compose_law,
+    hermite_pieces,
+    law_derivatives,
+    polyval,
+    rescale,
+    spline_in_s,
+)
+from ._solver import FormationResult, FormationSolver
+
+OPTION_KEYS = ("shape", "rate_hz", "max_speed", "max_accel", "max_thrust", "yaw_deg",
+               "intermediate", "crazyswarm", "pieces_per_segment", "hold", "fit_tol",
+               "cable_tol", "distance_tol")
+JUMP_TOL = 0.25          # largest change of a cable's unit vector between continuation samples
+REFINE_DEPTH = 3         # bisection levels tried on a jump before calling it a branch switch
+STRETCH_MARGIN = 1.002   # stretched segments get this much slack over the binding limit
+
+
+# --------------------------------------------------------------------------- options
+@dataclass(frozen=True, eq=False)
+class TrajectoryOptions:
+    """The mission file's ``trajectory:`` section (docs/trajectory.md).
+
+    Attributes
+    ----------
+    shape : {"min_snap", "min_jerk"}
+    rate_hz : float
+        Sampling rate of trajectory.csv and of the dense check.
+    max_speed, max_accel : float or None
+        Limits on every drone reference's speed (m/s) and acceleration (m/s^2).
+    max_thrust_n : ndarray, shape (n,)
+        Thrust limit per drone for ``||mu_i + m_i a_i||`` (default: the drones' ``max_thrust``).
+    yaw_rad : ndarray, shape (n,), or None
+        Constant yaw per drone; None means "follow the payload's yaw".
+    intermediate : int
+        Interior continuation formations per segment.
+    crazyswarm : bool
+        Write crazyswarm/<drone>.csv.
+    pieces_per_segment : int or None
+        Polynomial pieces per segment; None chooses the fewest meeting ``fit_tol``.
+    hold_s : float
+        Duration of the hold trajectory written for a one-waypoint mission (two pieces).
+    fit_tol, cable_tol, distance_tol : float
+        Polynomial fit tolerance, allowed cable-length error and safe-distance shortfall (m).
+    """
+
+    shape: str = "min_snap"
+    rate_hz: float = 100.0
+    max_speed: float | None = None
+    max_accel: float | None = None
+    max_thrust_n: np.ndarray | None = None
+    yaw_rad: np.ndarray | None = None
+    intermediate: int = 10
+    crazyswarm: bool = True
+    pieces_per_segment: int | None = None
+    hold_s: float = 2.0
+    fit_tol: float = 1e-3
+    cable_tol: float = 0.01
+    distance_tol: float = 0.005
+
+
+def _num(raw: Any, key: str, src: str, *, lo: float = 0.0, strict: bool = True,
+         hi: float = math.inf) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not math.isfinite(raw):
+        raise InputError(f"expected a finite number, got {raw!r}", source=src, key=f"trajectory.{key}")
+    x = float(raw)
+    if (strict and x <= lo) or (not strict and x < lo) or x > hi:
+        rel = ">" if strict else ">="
+        rng = f" and <= {hi:g}" if math.isfinite(hi) else ""
+        raise InputError(f"expected a number {rel} {lo:g}{rng}, got {raw!r}", source=src,
+                         key=f"trajectory.{key}")
+    return x
+
+
+def _int(raw: Any, key: str, src: str, lo: int, hi: int) -> int:
+    if isinstance(raw, bool) or not isinstance(raw, int) or not lo <= raw <= hi:
+        raise InputError(f"expected an integer from {lo} to {hi}, got {raw!r}", source=src,
+                         key=f"trajectory.{key}")
+    return int(raw)
+
+
+def parse_options(system: System, raw: Mapping[str, Any] | None = None) -> TrajectoryOptions:
+    """Validate the ``trajectory:`` section (``system.extra["trajectory"]`` unless ``raw``).
+
+    Raises
+    ------
+    InputError
+        Naming the file and ``trajectory.<key>`` for an unknown key or a bad value.
+    """
+    src = system.source
+    raw = system.extra.get("trajectory") if raw is None else raw
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, Mapping):
+        raise InputError(f"expected a mapping of trajectory options, got {type(raw).__name__}",
+                         source=src, key="trajectory")
+    for k in raw:
+        if k not in OPTION_KEYS:
+            hint = difflib.get_close_matches(str(k), OPTION_KEYS, n=1, cutoff=0.6)
+            extra = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(OPTION_KEYS)}"
+            raise InputError(f"unknown key; {extra}", source=src, key=f"trajectory.{k}")
+    n = system.n
+    kw: dict[str, Any] = {}
+    if "shape" in raw:
+        if raw["shape"] not in SHAPES:
+            raise InputError(f"expected one of {', '.join(SHAPES)}, got {raw['shape']!r}",
+                             source=src, key="trajectory.shape")
+        kw["shape"] = raw["shape"]
+    if "rate_hz" in raw:
+        kw["rate_hz"] = _num(raw["rate_hz"], "rate_hz", src, hi=10000.0)
+    for k in ("max_speed", "max_accel"):
+        if raw.get(k) is not None:
+            kw[k] = _num(raw[k], k, src)
+    thrust = system.max_thrusts_n
+    if raw.get("max_thrust") is not None:
+        v = raw["max_thrust"]
+        if isinstance(v, list):
+            if len(v) != n:
+                raise InputError(f"expected a number or {n} numbers (one per drone), got {len(v)}",
+                                 source=src, key="trajectory.max_thrust")
+            thrust = np.array([_num(x, f"max_thrust[{i}]", src) for i, x in enumerate(v)])
+        else:
+            thrust = np.full(n, _num(v, "max_thrust", src))
+        over = np.flatnonzero(thrust > system.max_thrusts_n * (1 + 1e-12))
+        if over.size:
+            i = int(over[0])
+            raise InputError(f"expected at most drones[{i}].max_thrust "
+                             f"({system.max_thrusts_n[i]:g} N) for {system.names[i]}, got "
+                             f"{thrust[i]:g}", source=src, key="trajectory.max_thrust")
+    kw["max_thrust_n"] = thrust
+    yaw = raw.get("yaw_deg", 0.0)
+    if yaw == "payload":
+        kw["yaw_rad"] = None
+    elif isinstance(yaw, list):
+        if len(yaw) != n:
+            raise InputError(f"expected a number, 'payload' or {n} numbers (one per drone), "
+                             f"got {len(yaw)}", source=src, key="trajectory.yaw_deg")
+        kw["yaw_rad"] = np.radians([_num(y, f"yaw_deg[{i}]", src, lo=-720, strict=False, hi=720)
+                                    for i, y in enumerate(yaw)])
+    else:
+        if isinstance(yaw, str):
+            raise InputError(f"expected degrees, a per-drone list or 'payload', got {yaw!r}",
+                             source=src, key="trajectory.yaw_deg")
+        kw["yaw_rad"] = np.full(n, math.radians(_num(yaw, "yaw_deg", src, lo=-720, strict=False,
+                                                     hi=720)))
+    if "intermediate" in raw:
+        kw["intermediate"] = _int(raw["intermediate"], "intermediate", src, 0, 200)
+    if "crazyswarm" in raw:
+        if not isinstance(raw["crazyswarm"], bool):
+            raise InputError(f"expected true or false, got {raw['crazyswarm']!r}", source=src,
+                             key="trajectory.crazyswarm")
+        kw["crazyswarm"] = raw["crazyswarm"]
+    pps = raw.get("pieces_per_segment", "auto")
+    if pps != "auto":
+        kw["pieces_per_segment"] = _int(pps, "pieces_per_segment", src, 1, 64)
+    if "hold" in raw:
+        kw["hold_s"] = _num(raw["hold"], "hold", src, hi=3600.0)
+    for k in ("fit_tol", "cable_tol", "distance_tol"):
+        if k in raw:
+            kw[k] = _num(raw[k], k, src, hi=1.0)
+    return TrajectoryOptions(**kw)
+
+
+# --------------------------------------------------------------------------- continuation
+@dataclass(eq=False)
+class SegmentPath:
+    """Verified formations along one segment's path parameter.
+
+    Attributes
+    ----------
+    index : int
+    pose : PosePath
+    s : ndarray, shape (M,)
+        Path parameters of the kept formations (0 and 1 included).
+    formations : list of FormationResult
+        Verified formations at ``s`` (the mission's at 0 and 1).
+    failed_s : list of float
+        Path parameters where no verified formation was found.
+    switches : list of dict
+        Jumps between neighbouring formations that refinement did not resolve.
+    solves : int
+    """
+
+    index: int
+    pose: PosePath
+    s: np.ndarray
+    formations: list[FormationResult]
+    failed_s: list[float] = field(default_factory=list)
+    switches: list[dict] = field(default_factory=list)
+    solves: int = 0
+
+
+def _cable_dirs(system: System, f: FormationResult) -> np.ndarray:
+    p = f.position_m[None, :] + system.payload.attachments_m @ f.rotation.T
+    return (f.positions_m - p) / system.cable_lengths_m[:, None]
+
+
+def _jump(system: System, a: FormationResult, b: FormationResult) -> np.ndarray:
+    """Per-drone change of the cable unit vector between two formations, shape (n,)."""
+    return np.linalg.norm(_cable_dirs(system, b) - _cable_dirs(system, a), axis=1)
+
+
+def continue_segment(solver: FormationSolver, index: int, f0: FormationResult,
+                     f1: FormationResult, intermediate: int) -> SegmentPath:
+    """Warm-started formations along the payload path from ``f0`` to ``f1``.
+
+    Parameters
+    ----------
+    solver : FormationSolver
+    index : int
+        Segment index (for messages).
+    f0, f1 : FormationResult
+        Verified formations at the segment's ends (the mission's).
+    intermediate : int
+        Interior samples, equally spaced in ``s``; pairs whose cables turn by more than
+        ``JUMP_TOL`` are bisected up to ``REFINE_DEPTH`` times.
+
+    Returns
+    -------
+    SegmentPath
+    """
+    system = solver.system
+    pose = PosePath.between(f0.position_m, f0.rotation, f1.position_m, f1.rotation)
+    path = SegmentPath(index, pose, np.zeros(0), [])
+    rng = np.random.default_rng(1000 + index)
+
+    def solve_at(s: float, warm: FormationResult) -> FormationResult | None:
+        path.solves += 1
+        pos, R = pose.position(s), pose.rotation(s)[0]
+        # refresh=0: stay on the branch being followed (no fresh-start comparison); a failed
+        # warm start still falls back to the solver's multistart
+        r = solver.solve(pos, R, warm=warm, rng=rng, previous_positions_m=warm.positions_m,
+                         refresh=0)
+        if r.success:
+            return r
+        path.failed_s.append(float(s))
+        return None
+
+    pts: list[tuple[float, FormationResult]] = [(0.0, f0)]
+    prev = f0
+    for s in np.linspace(0.0, 1.0, intermediate + 2)[1:-1]:
+        r = solve_at(float(s), prev)
+        if r is not None:
+            pts.append((float(s), r))
+            prev = r
+    pts.append((1.0, f1))
+
+    # refine jumps by bisection, warm starting from the left neighbour
+    for _depth in range(REFINE_DEPTH):
+        out = [pts[0]]
+        changed = False
+        for (sa, fa), (sb, fb) in zip(pts[:-1], pts[1:]):
+            if _jump(system, fa, fb).max() > JUMP_TOL and sb - sa > 1e-4:
+                sm = 0.5 * (sa + sb)
+                r = solve_at(sm, fa)
+                if r is not None:
+                    out.append((sm, r))
+                    changed = True
+            out.append((sb, fb))
+        pts = out
+        if not changed:
+            break
+    for (sa, fa), (sb, fb) in zip(pts[:-1], pts[1:]):
+        j = _jump(system, fa, fb)
+        if j.max() > JUMP_TOL:
+            path.switches.append({"s": (sa, sb), "drones": [int(i) for i in np.flatnonzero(j > JUMP_TOL)],
+                                  "value": float(j.max())})
+    path.s = np.array([p[0] for p in pts])
+    path.formations = [p[1] for p in pts]
+    return path
+
+
+def hold_path(f0: FormationResult) -> SegmentPath:
+    """The degenerate 'segment' of a one-waypoint mission: the formation held."""
+    pose = PosePath.between(f0.position_m, f0.rotation, f0.position_m, f0.rotation)
+    return SegmentPath(0, pose, np.array([0.0, 1.0]), [f0, f0])
+
+
+# --------------------------------------------------------------------------- fitting
+@dataclass(eq=False)
+class SegmentFit:
+    """One segment's reference polynomials in normalised time and its final duration.
+
+    Attributes
+    ----------
+    path : SegmentPath
+    t_start : float
+        Start time after stretching of the earlier segments (s).
+    T0, T : float
+        Duration from the waypoint times and after stretching (s).
+    knots : ndarray, shape (P + 1,)
+        Piece boundaries in ``tau``.
+    coeffs : ndarray, shape (P, n, 4, 8)
+        Ascending coefficients in local normalised piece time ``sigma in [0, 1]``
+        (axes x, y, z, yaw).
+    ref_spl, off_spl, mu_spl : scipy BSpline
+        ``r_i(s)`` (n, 4), ``q_i(s) - r_i(s)`` (n, 3) and quasi-static ``mu_i(s)`` (n, 3).
+    fit_error : float
+        Largest distance between the pieces and ``r_i(s(tau))`` (m).
+    limit : str or None
+        Which limit stretched the segment.
+    """
+
+    path: SegmentPath
+    t_start: float
+    T0: float
+    T: float
+    knots: np.ndarray
+    coeffs: np.ndarray
+    ref_spl: Any
+    off_spl: Any
+    mu_spl: Any
+    fit_error: float
+    limit: str | None = None
+
+    def eval_norm(self, tau: np.ndarray, m: int) -> np.ndarray:
+        """``m``-th derivative in ``tau`` of the pieces, shape (N, n, 4)."""
+        tau = np.clip(np.asarray(tau, float), 0.0, 1.0)
+        P = len(self.knots) - 1
+        idx = np.clip(np.searchsorted(self.knots, tau, side="right") - 1, 0, P - 1)
+        h = np.diff(self.knots)[idx]
+        sig = (tau - self.knots[idx]) / h
+        return polyval(self.coeffs[idx], sig[:, None, None], m) / (h ** m)[:, None, None]
+
+    def piecewise(self) -> list[PiecewisePoly]:
+        """Per drone: the pieces in seconds (D = 4: x, y, z, yaw)."""
+        h = np.diff(self.knots) * self.T
+        c = np.stack([rescale(self.coeffs[p], h[p]) for p in range(len(h))])  # (P, n, 4, 8)
+        return [PiecewisePoly(h.copy(), c[:, i]) for i in range(c.shape[1])]
+
+
+def fit_segment(system: System, path: SegmentPath, yaw: np.ndarray, t_start: float, T0: float,
+                opts: TrajectoryOptions, *, min_pieces: int = 1) -> SegmentFit:
+    """Interpolate the continuation formations in ``s`` and fit degree-7 pieces in ``tau``.
+
+    Parameters
+    ----------
+    system : System
+    path : SegmentPath
+    yaw : ndarray, shape (M, n)
+        Drone yaw (rad) at ``path.s``.
+    t_start, T0 : float
+        Segment start time and duration from the waypoint times (s).
+    opts : TrajectoryOptions
+    min_pieces : int
+        At least this many pieces (the one-piece trap: a file needs two rows).
+
+    Returns
+    -------
+    SegmentFit
+        Not yet stretched (``T = T0``).
+    """
+    ref = np.stack([f.references_m for f in path.formations])          # (M, n, 3)
+    pos = np.stack([f.positions_m for f in path.formations])
+    mu = np.stack([f.thrusts_n for f in path.formations])
+    ref_spl = spline_in_s(path.s, np.concatenate([ref, yaw[:, :, None]], axis=2))
+    off_spl = spline_in_s(path.s, pos - ref)
+    mu_spl = spline_in_s(path.s, mu)
+    per = 40                      # fit-error grid points per piece
+    choices = [opts.pieces_per_segment] if opts.pieces_per_segment else range(1, 9)
+    best = None
+    for P in choices:
+        P = max(P, min_pieces)
+        tau = np.linspace(0.0, 1.0, P * per + 1)
+        g = compose_law(ref_spl, law_derivatives(opts.shape, tau))        # (4, N, n, 4)
+        knots_idx = np.arange(0, P * per + 1, per)
+        coeffs = hermite_pieces(g, knots_idx, tau)
+        coeffs[np.abs(coeffs) < 1e-12 * max(1.0, float(np.abs(coeffs[..., 0]).max()))] = 0.0
+        fit = SegmentFit(path, t_start, T0, T0, tau[knots_idx], coeffs, ref_spl, off_spl, mu_spl, 0.0)
+        err = np.linalg.norm(fit.eval_norm(tau, 0)[..., :3] - g[0][..., :3], axis=-1).max()
+        yerr = np.abs(fit.eval_norm(tau, 0)[..., 3] - g[0][..., 3]).max()
+        fit.fit_error = float(err)
+        best = fit
+        if err <= opts.fit_tol and yerr <= opts.fit_tol:
+            break
+    return best
+
+
+# --------------------------------------------------------------------------- stretching
+def required_duration(system: System, fit: SegmentFit, opts: TrajectoryOptions,
+                      grid: int = 513) -> tuple[float, str | None]:
+    """Smallest duration meeting the speed, acceleration and thrust limits.
+
+    Speed scales as ``1/T`` and acceleration as ``1/T^2`` along a fixed path, so the first two
+    are closed form; ``max ||mu_i + m_i a_i / T^2||`` is convex in ``1/T^2`` and is bisected.
+
+    Returns
+    -------
+    T : float
+        ``>= fit.T0``.
+    limit : str or None
+        "max_speed", "max_accel" or "max_thrust" when ``T > T0``.
+    """
+    tau = np.linspace(0.0, 1.0, grid)
+    law = law_derivatives(opts.shape, tau)
+    v = fit.eval_norm(tau, 1)[..., :3]
+    a_ref = fit.eval_norm(tau, 2)[..., :3]
+    need = {"none": fit.T0}
+    if opts.max_speed is not None:
+        need["max_speed"] = float(np.linalg.norm(v, axis=-1).max()) / opts.max_speed
+    if opts.max_accel is not None:
+        need["max_accel"] = math.sqrt(float(np.linalg.norm(a_ref, axis=-1).max()) / opts.max_accel)
+    A = a_ref + compose_law(fit.off_spl, law)[2]                          # drone accel * T^2
+    mu = fit.mu_spl(law[0])
+    m = system.masses_kg[None, :, None]
+    fmax = opts.max_thrust_n[None, :]
+
+    def excess(x: float) -> float:
+        return float((np.linalg.norm(mu + m * A * x, axis=-1) - fmax).max())
+
+    x0 = 1.0 / fit.T0 ** 2
+    if excess(x0) > 0 and excess(0.0) <= 0:
+        lo, hi = 0.0, x0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if excess(mid) <= 0 else (lo, mid)
+        if lo > 0:                 # else no finite duration helps: the dense check flags it
+            need["max_thrust"] = 1.0 / math.sqrt(lo)
+    limit = max(need, key=need.get)
+    if limit == "none" or need[limit] <= fit.T0 * (1 + 1e-9):
+        return fit.T0, None
+    return need[limit] * STRETCH_MARGIN, limit
+
+
+# --------------------------------------------------------------------------- assembly
+@dataclass(eq=False)
+class Trajectory:
+    """References for every drone along the whole mission.
+
+    Attributes
+    ----------
+    segments : list of SegmentFit
+    drones : list of PiecewisePoly
+        Per drone, axes (x, y, z, yaw), time from ``t0``.
+    t0 : float
+        Mission time of the first waypoint (s).
+    stretched : list of dict
+    warnings : list of str
+    hold : bool
+        One-waypoint mission: the formation is held.
+    timings : dict
+        Seconds spent in "continuation" and "fitting".
+    """
+
+    system: System
+    options: TrajectoryOptions
+    segments: list[SegmentFit]
+    drones: list[PiecewisePoly]
+    t0: float
+    stretched: list[dict]
+    warnings: list[str]
+    hold: bool
+    timings: dict
+
+    @property
+    def duration(self) -> float:
+        return self.drones[0].duration
+
+    @property
+    def waypoint_times(self) -> np.ndarray:
+        """Mission time of every waypoint after stretching, shape (N,)."""
+        if self.hold:
+            return np.array([self.t0])
+        return np.array([self.t0] + [f.t_start + f.T for f in self.segments])
+
+
+def _yaw_samples(paths: list[SegmentPath], opts: TrajectoryOptions, n: int) -> list[np.ndarray]:
+    if opts.yaw_rad is not None:
+        return [np.tile(opts.yaw_rad, (len(p.s), 1)) for p in paths]
+    yaws = []
+    for p in paths:
+        R = p.pose.rotation(p.s)
+        yaws.append(np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+    flat = np.unwrap(np.concatenate(yaws))
+    out, k = [], 0
+    for y in yaws:
+        out.append(np.tile(flat[k:k + len(y)][:, None], (1, n)))
+        k += len(y)
+    return out
+
+
+def build_trajectory(system: System, mission: MissionResult, solver: FormationSolver,
+                     opts: TrajectoryOptions, *, progress: bool = False) -> Trajectory:
+    """Continuation, fitting and stretching for a solved mission (every formation verified).
+
+    Raises
+    ------
+    ValueError
+        When a waypoint formation failed (the caller reports it instead of building).
+    """
+    if not mission.success:
+        raise ValueError("the mission has failed waypoints")
+    forms = mission.formations
+    t_cont = time.perf_counter()
+    hold = len(forms) == 1
+    if hold:
+        paths = [hold_path(forms[0])]
+        durations = [opts.hold_s]
+    else:
+        bar = None
+        if progress and len(forms) > 3:
+            from tqdm import tqdm
+            bar = tqdm(total=len(forms) - 1, desc="continuation", unit="seg", leave=False)
+        paths = []
+        for k in range(len(forms) - 1):
+            paths.append(continue_segment(solver, k, forms[k], forms[k + 1], opts.intermediate))
+            if bar is not None:
+                bar.update(1)
+        if bar is not None:
+            bar.close()
+        durations = list(np.diff(mission.times_s))
+    t_fit = time.perf_counter()
+    yaws = _yaw_samples(paths, opts, system.n)
+    min_pieces = 2 if len(paths) == 1 else 1       # the one-piece trap: files need two rows
+    fits: list[SegmentFit] = []
+    stretched: list[dict] = []
+    for k, (p, T0) in enumerate(zip(paths, durations)):
+        fit = fit_segment(system, p, yaws[k], float(mission.times_s[0]), float(T0), opts,
+                          min_pieces=min_pieces)
+        if not hold:
+            T, limit = required_duration(system, fit, opts)
+            if limit is not None:
+                fit.T, fit.limit = T, limit
+                stretched.append({"segment": k, "from_waypoint": k, "to_waypoint": k + 1,
+                                  "original_duration_s": float(T0), "new_duration_s": float(T),
+                                  "limit": limit})
+        fits.append(fit)
+    for k in range(1, len(fits)):    # start times after stretching
+        fits[k].t_start = fits[k - 1].t_start + fits[k - 1].T
+    per_drone = [f.piecewise() for f in fits]
+    drones = [PiecewisePoly.concatenate([seg[i] for seg in per_drone]) for i in range(system.n)]
+    warnings: list[str] = []
+    worst_fit = max(f.fit_error for f in fits)
+    if worst_fit > opts.fit_tol:
+        k = int(np.argmax([f.fit_error for f in fits]))
+        warnings.append(f"segment {k}: polynomial fit error {worst_fit * 1000:.2g} mm exceeds "
+                        f"fit_tol ({opts.fit_tol * 1000:.2g} mm); raise pieces_per_segment")
+    for p in paths:
+        for sw in p.switches:
+            names = ", ".join(system.names[i] for i in sw["drones"])
+            warnings.append(f"segment {p.index}: the formation changes branch between s = "
+                            f"{sw['s'][0]:.3g} and {sw['s'][1]:.3g} ({names})")
+    timings = {"continuation": t_fit - t_cont, "fitting": time.perf_counter() - t_fit}
+    return Trajectory(system, opts, fits, drones, float(mission.times_s[0]), stretched, warnings,
+                      hold, timings)

@@ -1,0 +1,224 @@
+"""The ``trajectory:`` section, time stretching under limits, the one-piece trap, violations."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import formation_opt as fo
+from conftest import DATA
+from formation_opt._traj_output import write_trajectories
+from formation_opt._trajectory import parse_options
+
+PLATE = fo.read_yaml(DATA / "rigid_plate_4.yaml")
+
+
+def plate(trajectory=None, waypoints=None) -> fo.System:
+    d = copy.deepcopy(PLATE)
+    if trajectory is not None:
+        d["trajectory"] = trajectory
+    if waypoints is not None:
+        d["mission"] = {"waypoints": waypoints}
+    return fo.system_from_dict(d, "plate.yaml")
+
+
+def export(system, tmp_path):
+    solver = fo.FormationSolver(system)
+    mission = fo.solve_mission(system, solver=solver)
+    assert mission.success
+    return mission, write_trajectories(system, mission, tmp_path, solver=solver)
+
+
+# --------------------------------------------------------------------------- options
+def test_defaults():
+    o = parse_options(plate())
+    assert o.shape == "min_snap" and o.rate_hz == 100 and o.intermediate == 10 and o.crazyswarm
+    assert o.max_speed is None and o.max_accel is None
+    np.testing.assert_allclose(o.max_thrust_n, 12.0)
+    np.testing.assert_allclose(o.yaw_rad, 0.0)
+
+
+def test_all_keys_accepted():
+    o = parse_options(plate({"shape": "min_jerk", "rate_hz": 50, "max_speed": 1.0, "max_accel": 2,
+                             "max_thrust": [10, 10, 11, 11], "yaw_deg": [0, 90, 180, -90],
+                             "intermediate": 15, "crazyswarm": False, "pieces_per_segment": 3,
+                             "hold": 4.0, "fit_tol": 5e-4, "cable_tol": 0.02,
+                             "distance_tol": 0.01}))
+    assert o.shape == "min_jerk" and o.pieces_per_segment == 3 and not o.crazyswarm
+    np.testing.assert_allclose(np.degrees(o.yaw_rad), [0, 90, 180, -90])
+    assert parse_options(plate({"yaw_deg": "payload"})).yaw_rad is None
+    assert parse_options(plate({"pieces_per_segment": "auto"})).pieces_per_segment is None
+
+
+@pytest.mark.parametrize("section, key", [
+    ({"bogus": 1}, "trajectory.bogus"),
+    ({"max_sped": 1.0}, "trajectory.max_sped"),
+    ({"shape": "cubic"}, "trajectory.shape"),
+    ({"rate_hz": 0}, "trajectory.rate_hz"),
+    ({"rate_hz": "fast"}, "trajectory.rate_hz"),
+    ({"max_speed": -1}, "trajectory.max_speed"),
+    ({"max_accel": True}, "trajectory.max_accel"),
+    ({"max_thrust": [10, 10]}, "trajectory.max_thrust"),
+    ({"max_thrust": 13}, "trajectory.max_thrust"),
+    ({"yaw_deg": [0, 0]}, "trajectory.yaw_deg"),
+    ({"yaw_deg": "north"}, "trajectory.yaw_deg"),
+    ({"intermediate": 2.5}, "trajectory.intermediate"),
+    ({"intermediate": -1}, "trajectory.intermediate"),
+    ({"crazyswarm": "yes"}, "trajectory.crazyswarm"),
+    ({"pieces_per_segment": 0}, "trajectory.pieces_per_segment"),
+    ({"hold": 0}, "trajectory.hold"),
+    ({"cable_tol": float("nan")}, "trajectory.cable_tol"),
+    ([1, 2], "trajectory"),
+])
+def test_bad_options_raise_input_error(section, key, tmp_path):
+    system = plate(section)
+    with pytest.raises(fo.InputError) as exc:
+        parse_options(system)
+    assert exc.value.key == key and exc.value.source == "plate.yaml"
+    assert key in str(exc.value)
+    # write_trajectories refuses before building or writing anything
+    mission = fo.MissionResult(True, "optimal", "", [], np.zeros(0), 0.0)
+    with pytest.raises(fo.InputError):
+        write_trajectories(system, mission, tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+def test_yaml_file_section(tmp_path):
+    text = (DATA / "rigid_plate_4.yaml").read_text() + "trajectory: {shape: min_jerk, maxspeed: 1}\n"
+    (tmp_path / "m.yaml").write_text(text)
+    with pytest.raises(fo.InputError, match="trajectory.maxspeed"):
+        parse_options(fo.load_system(tmp_path / "m.yaml"))
+
+
+# --------------------------------------------------------------------------- stretching
+def test_speed_and_accel_limits_stretch_segments(tmp_path):
+    mission, rep = export(plate({"max_speed": 0.4, "max_accel": 0.5}), tmp_path)
+    assert rep.success
+    assert [s["segment"] for s in rep.stretched_segments] == [0, 1, 2, 3]
+    for s in rep.stretched_segments:
+        assert s["original_duration_s"] == 4.0 and s["new_duration_s"] > 4.0
+        assert s["limit"] in ("max_speed", "max_accel")
+    df = pd.read_csv(tmp_path / "trajectory.csv")
+    speed = np.linalg.norm(df[["vx", "vy", "vz"]].to_numpy(), axis=1)
+    accel = np.linalg.norm(df[["ax", "ay", "az"]].to_numpy(), axis=1)
+    assert speed.max() <= 0.4 and accel.max() <= 0.5
+    assert speed.max() > 0.39                      # stretched just enough
+    wt = np.array(rep.waypoint_times_s)
+    np.testing.assert_allclose(np.diff(wt), [s["new_duration_s"] for s in rep.stretched_segments])
+    assert df["t"].max() == pytest.approx(wt[-1])
+
+
+def test_accel_limit_alone(tmp_path):
+    mission, rep = export(plate({"max_accel": 0.3, "crazyswarm": False}), tmp_path)
+    assert {s["limit"] for s in rep.stretched_segments} == {"max_accel"}
+    assert rep.max_accel_mps2 <= 0.3 and not (tmp_path / "crazyswarm").exists()
+
+
+def test_thrust_limit_stretches_fast_segments(tmp_path):
+    wps = [dict(w, t=w["t"] / 8) for w in PLATE["mission"]["waypoints"]]
+    mission, rep = export(plate({"intermediate": 6}, wps), tmp_path)
+    assert rep.stretched_segments and all(s["limit"] == "max_thrust" for s in rep.stretched_segments)
+    assert rep.max_thrust_n <= 12.0
+    assert not [v for v in rep.violations if v["check"] == "thrust"]
+    assert any("max_accel" in w for w in rep.warnings)        # fast for a quasi-static model
+
+
+# --------------------------------------------------------------------------- one-piece trap
+@pytest.mark.parametrize("pps", ["auto", 1])
+def test_two_waypoint_straight_line_still_two_pieces(pps, tmp_path):
+    wps = [{"t": 0.0, "position": [0, 0, 1.0]}, {"t": 3.0, "position": [1.0, 0, 1.0]}]
+    mission, rep = export(plate({"pieces_per_segment": pps}, wps), tmp_path)
+    assert rep.success
+    for name in fo.load_system(DATA / "rigid_plate_4.yaml").names:
+        rows = pd.read_csv(tmp_path / "crazyswarm" / f"{name}.csv")
+        assert len(rows) == rep.n_pieces[name] >= 2
+        assert rows["Duration"].sum() == pytest.approx(3.0)
+
+
+# --------------------------------------------------------------------------- violations
+def test_no_continuation_is_flagged(tmp_path):
+    """Straight interpolation between two formations is not valid in between: flagged."""
+    mission, rep = export(plate({"intermediate": 0, "cable_tol": 0.002}), tmp_path)
+    assert not rep.success and rep.status == "violations"
+    cable = [v for v in rep.violations if v["check"] == "cable_length"]
+    assert cable
+    for v in cable:
+        assert v["t_start"] <= v["t"] <= v["t_end"] and v["value"] > 0.002
+        assert len(v["drones"]) == 1 and v["drones"][0] in ("cf1", "cf2", "cf3", "cf4")
+    assert (tmp_path / "trajectory.csv").is_file()    # written anyway, with the report saying so
+
+
+def test_failed_mission_writes_nothing(tmp_path):
+    system = plate()
+    mission = fo.solve_mission(system)
+    bad = replace(mission, success=False, message="waypoint 2 infeasible")
+    rep = write_trajectories(system, bad, tmp_path)
+    assert not rep.success and rep.status == "mission_failed" and rep.files == []
+    assert not any(tmp_path.iterdir())
+
+
+def test_payload_yaw_and_min_jerk(tmp_path):
+    mission, rep = export(plate({"yaw_deg": "payload", "shape": "min_jerk", "intermediate": 6}),
+                          tmp_path)
+    assert rep.success
+    df = pd.read_csv(tmp_path / "trajectory.csv")
+    for w in fo.load_system(DATA / "rigid_plate_4.yaml").waypoints:
+        yaw = df.loc[np.isclose(df["t"], w.t_s), "yaw"].to_numpy()
+        np.testing.assert_allclose(np.degrees(yaw), w.rpy_deg[2], atol=1e-6)
+
+
+def test_branch_switch_is_flagged(tmp_path):
+    """The point-mass formation can turn freely about the vertical: a mission whose second
+    formation is another (equally cheap) azimuth cannot be reached continuously."""
+    d = fo.read_yaml(DATA / "point_mass_ch8.yaml")
+    d["mission"] = {"waypoints": [{"t": 0, "position": [0, 0, 0.6]},
+                                  {"t": 4, "position": [0.5, 0, 0.6]}]}
+    system = fo.system_from_dict(d, "pm2.yaml")
+    solver = fo.FormationSolver(system)
+    mission = fo.solve_mission(system, solver=solver)
+    f1 = mission.formations[1]
+    other = None
+    for seed in range(20):
+        r = solver.solve(f1.position_m, f1.rotation, starts=1, rng=np.random.default_rng(seed))
+        if r.success and np.abs(r.positions_m - f1.positions_m).max() > 1.0:
+            other = r
+            break
+    assert other is not None
+    swapped = replace(mission, formations=[mission.formations[0], other])
+    rep = write_trajectories(system, swapped, tmp_path, solver=solver)
+    assert not rep.success
+    sw = [v for v in rep.violations if v["check"] == "branch_switch"]
+    assert sw and sw[0]["t_end"] <= rep.waypoint_times_s[-1] + 1e-9 and sw[0]["drones"]
+    assert any("branch" in w for w in rep.warnings)
+
+
+def test_large_yaw_quaternions_continuous_and_yaw_unwrapped(tmp_path):
+    d = fo.read_yaml(DATA / "point_mass_ch8.yaml")
+    d["mission"] = {"waypoints": [{"t": 0, "position": [0, 0, 0.6], "rpy_deg": [0, 0, 0]},
+                                  {"t": 4, "position": [0.4, 0, 0.6], "rpy_deg": [0, 0, 170]},
+                                  {"t": 8, "position": [0.4, 0.4, 0.6], "rpy_deg": [0, 0, 340]}]}
+    d["trajectory"] = {"yaw_deg": "payload", "intermediate": 5}
+    system = fo.system_from_dict(d, "pm3.yaml")
+    mission, rep = export(system, tmp_path)
+    assert rep.success, rep.violations[:3]
+    pay = pd.read_csv(tmp_path / "payload_trajectory.csv")
+    q = pay[["qw", "qx", "qy", "qz"]].to_numpy()
+    assert (np.sum(q[1:] * q[:-1], axis=1) > 0.99).all()        # no sign flips
+    df = pd.read_csv(tmp_path / "trajectory.csv")
+    last = df[np.isclose(df["t"], rep.waypoint_times_s[-1])]
+    np.testing.assert_allclose(np.degrees(last["yaw"]), 340.0, atol=1e-6)   # unwrapped
+
+
+def test_integral_controller_reference_is_position(tmp_path):
+    d = copy.deepcopy(PLATE)
+    d["controller"]["model"] = "integral"
+    d["trajectory"] = {"intermediate": 4, "crazyswarm": False}
+    mission, rep = export(fo.system_from_dict(d, "int.yaml"), tmp_path)
+    assert rep.success
+    from formation_opt._traj_output import sample
+    smp = sample(rep.trajectory, np.linspace(0, 16, 801))
+    np.testing.assert_allclose(smp["q"], smp["ref"], atol=1e-12)
