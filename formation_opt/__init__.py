@@ -33,8 +33,8 @@ from ._rotation import matrix_to_quat, matrix_to_rpy, quat_to_matrix, rpy_to_mat
 from ._solver import FormationResult, FormationSolver, solve_formation
 from ._status import Status
 from ._traj_output import TrajectoryReport, write_trajectories
-from ._trajectory import TrajectoryOptions
-from ._trajectory import parse_options as parse_trajectory_options
+from ._traj_options import TrajectoryOptions
+from ._traj_options import parse_options as parse_trajectory_options
 from ._verify import Verification, verify_formation
 
 __version__ = "0.1.0"
