@@ -32,9 +32,9 @@ from ._problem import FormationProblem, SolverOptions
 from ._rotation import matrix_to_quat, matrix_to_rpy, quat_to_matrix, rpy_to_matrix, slerp
 from ._solver import FormationResult, FormationSolver, solve_formation
 from ._status import Status
-from ._traj_output import TrajectoryReport, write_trajectories
 from ._traj_options import TrajectoryOptions
 from ._traj_options import parse_options as parse_trajectory_options
+from ._traj_output import TrajectoryReport, write_trajectories
 from ._verify import Verification, verify_formation
 
 __version__ = "0.1.0"

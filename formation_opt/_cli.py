@@ -12,8 +12,8 @@ from ._mission import solve_mission
 from ._output import terminal_summary, write_outputs
 from ._problem import SolverOptions
 from ._solver import FormationSolver
-from ._traj_output import write_trajectories
 from ._traj_options import parse_options as parse_trajectory_options
+from ._traj_output import write_trajectories
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 DEFAULT_MISSION = DATA_DIR / "point_mass_ch8.yaml"
