@@ -41,9 +41,41 @@ def _add_calibrate(sub) -> None:
     p = sub.add_parser("calibrate", help="estimate the attachment vectors r_i from hover logs",
                        description="Least-squares payload calibration (seed eqs. 8.4-8.11) from a "
                                    "CSV log of quasi-static hovers.")
-    p.add_argument("log", help="CSV log: long format t, drone, x, y, z, x_ref, y_ref, z_ref")
+    p.add_argument("log", help="CSV log: long format t, drone, x, y, z, x_ref, y_ref, z_ref "
+                               "(or wide, see --format)")
     p.add_argument("--system", required=True, help="system YAML (drones, cables, gains)")
     p.add_argument("-o", "--output", default="payload.yaml", help="payload YAML to write")
+    p.add_argument("--report", default=None,
+                   help="JSON diagnostics (default: OUTPUT stem + .report.json; 'none' to skip)")
+    p.add_argument("--format", choices=("auto", "long", "wide"), default="auto",
+                   help="log layout; wide = t, <drone>_x, ..., <drone>_z_ref (default: auto)")
+    p.add_argument("--robust", choices=("huber", "soft_l1", "cauchy", "none"), default="huber",
+                   help="outlier-robust IRLS loss (cauchy: strongest), or plain weighted least "
+                        "squares (default huber)")
+    p.add_argument("--trim-s", type=float, default=None,
+                   help="time dropped at the start of each quiet run in s (default 1.0)")
+    p.add_argument("--frame", choices=("attachment", "up", "user"), default="attachment",
+                   help="write attachments in the eq. 8.7 attachment frame (default), in that "
+                        "frame turned to have z up in the hovers, or rotated into the system "
+                        "file's payload frame")
+    p.add_argument("--mass-from-log", action="store_true",
+                   help="write the mass estimated from the cable forces instead of the configured one")
+    p.add_argument("--max-speed", type=float, default=None,
+                   help="steady-state speed threshold in m/s (default: 5 x the noise level)")
+    p.add_argument("--max-accel", type=float, default=None,
+                   help="steady-state acceleration threshold in m/s^2 (default: from the noise)")
+    p.add_argument("--min-window-s", type=float, default=None,
+                   help="shortest accepted hover window in s (default 1.0)")
+    p.add_argument("--settle-s", type=float, default=None,
+                   help="time dropped after each reference change in s (default 0.5)")
+    p.add_argument("--smooth-s", type=float, default=0.5,
+                   help="moving average inside each hover window before the geometry (default 0.5 s)")
+    p.add_argument("--max-bad-fraction", type=float, default=0.2,
+                   help="refuse logs with more NaN/inf rows than this fraction (default 0.2)")
+    p.add_argument("--bootstrap", type=int, default=200,
+                   help="bootstrap replicates over hover windows (default 200; 0: none)")
+    p.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
+    p.add_argument("--quiet", action="store_true", help="no terminal summary")
     p.set_defaults(func=_run("calibration._cli", "run_calibrate"))
 
 
@@ -54,6 +86,23 @@ def _add_simulate_log(sub) -> None:
     p.add_argument("system", help="system YAML with the true payload.attachments")
     p.add_argument("-o", "--output", default="hover_log.csv", help="CSV log to write")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--orientations", default=None, metavar="R,P,Y;...",
+                   help="payload roll,pitch,yaw in deg per hover, ';'-separated (default: level, "
+                        "+-TILT about x, +-TILT about y: well conditioned)")
+    p.add_argument("--tilt-deg", type=float, default=12.0,
+                   help="tilt of the default orientations (default 12)")
+    p.add_argument("--position", default="0,0,1", metavar="X,Y,Z",
+                   help="payload COM position during the hovers in m (default 0,0,1)")
+    p.add_argument("--noise-m", type=float, default=1e-3,
+                   help="position noise standard deviation in m (default 0.001)")
+    p.add_argument("--hover-s", type=float, default=8.0,
+                   help="duration of each hover incl. the transient, s (default 8)")
+    p.add_argument("--rate-hz", type=float, default=100.0, help="log rate (default 100 Hz)")
+    p.add_argument("--outliers", type=float, default=0.0,
+                   help="fraction of drone samples replaced by 3-15 cm spikes (default 0)")
+    p.add_argument("--format", choices=("long", "wide"), default="long",
+                   help="log layout (default long)")
+    p.add_argument("--quiet", action="store_true", help="no terminal summary")
     p.set_defaults(func=_run("calibration._cli", "run_simulate_log"))
 
 
@@ -67,6 +116,13 @@ def _add_certify(sub) -> None:
                    help="the seed's matrices without masses (default: physical, divided by m_i)")
     p.add_argument("--json", default=None, help="write the JSON result here")
     p.add_argument("--report", default=None, help="write the Markdown report here")
+    p.add_argument("--verify-p", default=None, metavar="FILE",
+                   help="verify-only: also check this 6n x 6n P (text/CSV, state order of eq. 7.22)")
+    p.add_argument("--verify-q", default=None, metavar="FILE",
+                   help="the Q for --verify-p (default: identity)")
+    p.add_argument("--no-sweep", action="store_true",
+                   help="skip the delay-margin / decay-rate sweeps and the plot")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or terminal summary")
     p.set_defaults(func=_run("lmi._cli", "run_certify"))
 
 
