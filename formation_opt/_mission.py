@@ -35,7 +35,7 @@ class MissionResult:
     times_s : ndarray, shape (N,)
         Waypoint times.
     solve_time_s : float
-        Wall time for the whole mission.
+        Wall time for solving the mission (the audit, if any, is not included).
     audit : list of dict or None
         Per waypoint (when requested): best cost of ``audit_starts`` cold random starts and
         whether the mission's answer matches it.
@@ -96,6 +96,7 @@ def solve_mission(system: System, options: SolverOptions | None = None, *,
             bar.update(1)
     if bar is not None:
         bar.close()
+    solve_time = time.perf_counter() - t0
     audit = audit_mission(solver, out, audit_starts, seed=opts.seed + 1, progress=progress) \
         if audit_starts > 0 else None
     bad = [k for k, f in enumerate(out) if not f.success]
@@ -108,7 +109,7 @@ def solve_mission(system: System, options: SolverOptions | None = None, *,
         msg = f"all {len(out)} waypoints solved and verified"
         status = "optimal"
     return MissionResult(success=not bad, status=status, message=msg, formations=out,
-                         times_s=np.array([w.t_s for w in wps]), solve_time_s=time.perf_counter() - t0,
+                         times_s=np.array([w.t_s for w in wps]), solve_time_s=solve_time,
                          audit=audit)
 
 

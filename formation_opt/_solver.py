@@ -141,16 +141,18 @@ class FormationSolver:
     def random_start(self, rng: np.random.Generator, position_m, rotation) -> np.ndarray:
         """A random initial point ``x = [q_1..q_n, T_1..T_n]``.
 
-        Half of the starts splay the cables outward from the payload (each drone's azimuth is
-        its attachment's direction from the attachment centroid, or evenly spaced in random
-        order for a point mass, perturbed by 20 degrees); the other half draw every azimuth
-        uniformly. Tilts are uniform in solid angle up to ``max_tilt_deg``.
+        Most starts splay the cables outward from the payload (each drone's azimuth is its
+        attachment's direction from the attachment centroid, or evenly spaced in random order
+        for a point mass, perturbed by 20 degrees); the others draw every azimuth uniformly.
+        Splayed starts are the better guess for large teams (at n = 50 they converge in about
+        half the iterations, to lower costs), so their share grows from 1/2 (n <= 6) to 4/5.
+        Tilts are uniform in solid angle up to ``max_tilt_deg``.
         """
         s = self.system
         n = s.n
         p = attachment_points(s, position_m, rotation)
         tilt = np.arccos(rng.uniform(np.cos(np.radians(self.options.max_tilt_deg)), 1.0, n))
-        if rng.random() < 0.5:
+        if rng.random() < (0.5 if n <= 6 else 0.8):
             h = p[:, :2] - p[:, :2].mean(axis=0)
             if np.all(np.linalg.norm(h, axis=1) > 1e-6):
                 az = np.arctan2(h[:, 1], h[:, 0])
