@@ -6,7 +6,7 @@ derivatives from CasADi's SX graph) serves every waypoint of a mission.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -33,7 +33,6 @@ class CompiledNLP:
 
     problem: FormationProblem
     cold: ca.Function
-    warm: ca.Function
     g_fun: ca.Function
     f_fun: ca.Function
     lbx: np.ndarray
@@ -41,10 +40,20 @@ class CompiledNLP:
     lbg: np.ndarray
     ubg: np.ndarray
     groups: tuple[ConstraintGroup, ...]
+    _nlp: dict = field(repr=False, default_factory=dict)
+    _warm_opts: dict = field(repr=False, default_factory=dict)
+    _cache: dict = field(repr=False, default_factory=dict)
 
     @property
     def nx(self) -> int:
         return self.lbx.size
+
+    @property
+    def warm(self) -> ca.Function:
+        """The warm-start IPOPT instance, built on first use (a one-waypoint job never needs it)."""
+        if "warm" not in self._cache:
+            self._cache["warm"] = ca.nlpsol("formation_warm", "ipopt", self._nlp, self._warm_opts)
+        return self._cache["warm"]
 
 
 def build_nlp(problem: FormationProblem, options: SolverOptions) -> CompiledNLP:
@@ -137,9 +146,8 @@ def build_nlp(problem: FormationProblem, options: SolverOptions) -> CompiledNLP:
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
                       "ipopt.warm_start_mult_bound_push": 1e-9})
     cold = ca.nlpsol("formation_cold", "ipopt", nlp, base)
-    warm = ca.nlpsol("formation_warm", "ipopt", nlp, warm_opts)
     return CompiledNLP(
-        problem=problem, cold=cold, warm=warm,
+        problem=problem, cold=cold, _nlp=nlp, _warm_opts=warm_opts,
         g_fun=ca.Function("g", [x, par], [g]), f_fun=ca.Function("f", [x, par], [cost]),
         lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg), groups=tuple(groups))
 
