@@ -191,9 +191,14 @@ class _Ctx:
         return value
 
     def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+        if isinstance(value, str):
+            value = _numeric_text(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"expected a number, got {value!r}")
-        x = float(value)
+            raise self.fail(key, f"expected a number, got {_short(value)}")
+        try:
+            x = float(value)
+        except OverflowError:
+            raise self.fail(key, f"expected a finite number, got {_short(value)}") from None
         if not math.isfinite(x):
             raise self.fail(key, f"expected a finite number, got {value!r}")
         if positive and x <= 0:
@@ -205,8 +210,8 @@ class _Ctx:
     def array(self, value: Any, key: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
         try:
             a = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            raise self.fail(key, f"expected numbers{_shape_txt(shape)}, got {value!r}") from None
+        except (TypeError, ValueError, OverflowError):
+            raise self.fail(key, f"expected finite numbers{_shape_txt(shape)}, got {_short(value)}") from None
         if a.dtype == object or (shape is not None and a.shape != shape):
             raise self.fail(key, f"expected shape {_shape_txt(shape).strip()}, got {_describe(value)}")
         if not np.all(np.isfinite(a)):
@@ -233,6 +238,19 @@ class _Ctx:
         if not definite and ev.min() < -1e-12:
             raise self.fail(key, f"expected a positive semidefinite gain, eigenvalues {np.round(ev, 6).tolist()}")
         return m
+
+
+def _numeric_text(text: str):
+    """YAML 1.1 reads ``41e-2`` (no dot) as text: accept such a string when it is a number."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _short(value: Any) -> str:
+    txt = repr(value)
+    return txt if len(txt) <= 60 else txt[:57] + "..."
 
 
 def _shape_txt(shape: tuple[int, ...] | None) -> str:
@@ -430,6 +448,24 @@ def system_from_dict(data: Any, source: str = "<dict>", *, require_payload: bool
                   has_controller="controller" in top, extra=extra)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A safe loader that refuses a key repeated in one mapping (YAML would keep the last)."""
+
+
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"key {key!r} appears twice in one mapping", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file; a missing file or a syntax error raises InputError naming it."""
     p = Path(path)
@@ -437,7 +473,7 @@ def read_yaml(path: str | Path) -> Any:
         raise InputError("file not found" if not p.exists() else "not a file", source=str(path))
     try:
         with open(p, encoding="utf-8") as fh:
-            return yaml.safe_load(fh)
+            return yaml.load(fh, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else None

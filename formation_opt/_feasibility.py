@@ -11,9 +11,11 @@ import numpy as np
 
 from ._config import System
 from ._model import attachment_points
+from ._problem import FormationProblem
 
 
-def necessary_conditions(system: System, position_m, rotation) -> list[str]:
+def necessary_conditions(system: System, position_m, rotation,
+                         problem: FormationProblem | None = None) -> list[str]:
     """Violated necessary conditions at a payload pose (empty when none is violated).
 
     Parameters
@@ -21,6 +23,8 @@ def necessary_conditions(system: System, position_m, rotation) -> list[str]:
     system : System
     position_m : array_like, shape (3,)
     rotation : array_like, shape (3, 3)
+    problem : FormationProblem, optional
+        When given, also checks the moment components that depend on the pose alone.
 
     Returns
     -------
@@ -47,6 +51,16 @@ def necessary_conditions(system: System, position_m, rotation) -> list[str]:
                 out.append(f"safe distance: {names[i]} and {names[j]} can be at most {reach:.3f} m "
                            f"apart on their cables, but the safe distance is {ds[i, j]:.3f} m "
                            f"(cables too short)")
+    if problem is not None and problem.pose_basis.shape[0]:
+        # moment components no cable force can change (two drones, collinear attachments)
+        F_body = np.asarray(rotation, float).T @ np.array([0.0, 0.0, s.payload.mass_kg * s.gravity])
+        resid = problem.pose_basis @ np.cross(r[-1], F_body)
+        if np.linalg.norm(resid) > 1e-6 * max(1.0, s.payload.mass_kg * s.gravity):
+            out.append(f"moment balance: with attachments on one line (or two drones) the "
+                       f"payload's centre of mass must hang in the vertical plane through that "
+                       f"line; at this orientation the weight leaves an unbalanced moment of "
+                       f"{np.linalg.norm(resid):.3g} N m that no cable force can cancel (change the "
+                       f"orientation, or add a drone off the line)")
     p = attachment_points(s, position_m, rotation)
     lo_reach = p[:, 2] - L
     hi_reach = p[:, 2] + L

@@ -84,3 +84,26 @@ def _clean(obj):
     if hasattr(obj, "value") and hasattr(obj, "name"):  # Enum
         return obj.value
     return obj
+
+
+def check_writable_dir(path: str | os.PathLike, option: str) -> Path:
+    """Make sure ``path`` is (or can be created as) a writable folder, before any work.
+
+    Raises
+    ------
+    InputError
+        Naming ``option`` and the path.
+    """
+    from ._errors import InputError
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError("expected a folder, but a file of that name exists", source=str(p), key=option)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=p, prefix=".write-test.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise InputError(f"cannot write here ({exc.strerror or exc})", source=str(p), key=option) from None
+    return p

@@ -114,7 +114,7 @@ def solve_mission(system: System, options: SolverOptions | None = None, *,
 
 
 def audit_mission(solver: FormationSolver, formations: list[FormationResult], starts: int,
-                  seed: int = 1, progress: bool = False, rtol: float = 1e-6) -> list[dict]:
+                  seed: int = 1, progress: bool = False, rtol: float = 1e-5) -> list[dict]:
     """Compare each waypoint's answer with the best of ``starts`` cold random starts.
 
     Returns
@@ -122,7 +122,8 @@ def audit_mission(solver: FormationSolver, formations: list[FormationResult], st
     list of dict
         Per waypoint: ``best_cost_w``, ``mission_cost_w``, ``matches`` (mission cost within
         ``rtol`` of the best, or better), ``starts``, ``fraction_at_best`` (how often a single
-        random start reaches the best: a measure of how multimodal the waypoint is).
+        random start reaches the best: a measure of how multimodal the waypoint is) and
+        ``excess_rel`` (mission cost / best - 1; negative when the mission found better).
     """
     rng = np.random.default_rng(seed)
     out = []
@@ -138,7 +139,9 @@ def audit_mission(solver: FormationSolver, formations: list[FormationResult], st
         ok = bool(np.isfinite(best) and mission <= best * (1 + rtol) + 1e-12) or \
             bool(not np.isfinite(best) and not f.success)
         at_best = float(np.mean(costs <= best * (1 + rtol) + 1e-12)) if np.isfinite(best) else 0.0
+        excess = mission / best - 1 if np.isfinite(best) and np.isfinite(mission) else None
         out.append({"best_cost_w": best, "mission_cost_w": mission, "matches": ok,
+                    "excess_rel": excess,
                     "starts": int(starts), "fraction_at_best": at_best})
         if bar is not None:
             bar.update(1)

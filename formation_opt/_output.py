@@ -164,8 +164,9 @@ def terminal_summary(system: System, mission: MissionResult) -> str:
         cost = f"{f.cost_w:.3f}" if f.success else "-"
         lines.append(f"{k:>3} {t:>7.2f} {f.status.value:<20} {cost:>9} {f.lower_bound_w:>9.3f} "
                      f"{gap:>7} {resid:>8} {1e3 * f.solve_time_s:>7.1f} {f.starts_tried:>6}")
-    if len(mission.formations) > 20:
-        lines = lines[:12] + [f"   ... ({len(mission.formations) - 20} more)"] + lines[-8:]
+    if len(mission.formations) > 20:  # two header lines, then 10 first and 8 last waypoints
+        hidden = len(mission.formations) - 18
+        lines = lines[:12] + [f"   ... ({hidden} more)"] + lines[-8:]
     if mission.audit is not None:
         m = sum(a["matches"] for a in mission.audit)
         lines.append(f"audit: {m}/{len(mission.audit)} waypoints equal the best of "

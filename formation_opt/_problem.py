@@ -12,6 +12,7 @@ import numpy as np
 
 from ._config import System
 from ._errors import InputError
+from ._rotation import skew
 
 
 @dataclass(frozen=True)
@@ -75,24 +76,30 @@ class FormationProblem:
     ----------
     system : System
     moment_basis : ndarray, shape (k, 3)
-        Rows spanning the body-frame moment directions the attachments can produce. Directions
-        no attachment can produce (all ``r_i`` zero: a point mass; all on a line: a rod) give
-        structurally-zero constraint rows and are dropped.
+        Rows spanning the body-frame moment directions the cable forces can change once the
+        force balance holds. Only these rows enter the NLP.
+    pose_basis : ndarray, shape (3 - k, 3)
+        The other directions: there the moment depends on the pose alone (all ``r_i`` zero, a
+        point mass: always zero; two drones, or collinear attachments: the centre of mass must
+        lie in the vertical plane through the attachment line). Checked before solving.
     """
 
     system: System
     moment_basis: np.ndarray
+    pose_basis: np.ndarray
 
     @classmethod
     def from_system(cls, system: System) -> FormationProblem:
         r = system.payload.attachments_m
-        # M = sum_i r_i x g_i = [r_1^x ... r_n^x] g: its range is the reachable moment space.
-        blocks = np.hstack([np.array([[0, -ri[2], ri[1]], [ri[2], 0, -ri[0]], [-ri[1], ri[0], 0]])
-                            for ri in r])
-        u, s, _ = np.linalg.svd(blocks)
+        # With the force balance sum_i g_i = F (body frame), the body-frame moment is
+        # M = sum_{i<n} (r_i - r_n) x g_i + r_n x F. Its components along the range of
+        # [(r_1 - r_n)^x ... (r_{n-1} - r_n)^x] depend on the cable forces (NLP rows); the others
+        # are conditions on the pose alone (checked before solving, see _feasibility).
+        blocks = np.hstack([skew(ri - r[-1]) for ri in r[:-1]]) if len(r) > 1 else np.zeros((3, 3))
+        u, sv, _ = np.linalg.svd(blocks)
         scale = max(1.0, float(np.abs(r).max()))
-        k = int(np.sum(s > 1e-9 * scale))
-        return cls(system=system, moment_basis=u[:, :k].T.copy())
+        k = int(np.sum(sv > 1e-9 * scale))
+        return cls(system=system, moment_basis=u[:, :k].T.copy(), pose_basis=u[:, k:].T.copy())
 
     @property
     def n(self) -> int:

@@ -38,7 +38,9 @@ def matrix_to_rpy(R) -> np.ndarray:
 
 def quat_to_matrix(q) -> np.ndarray:
     """Rotation matrix from a quaternion ``[w, x, y, z]`` (normalised here)."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    q = np.asarray(q, dtype=float)
+    q = q / np.abs(q).max()  # scale first: the norm of [1e308, 1e308, 0, 0] overflows
+    w, x, y, z = q / np.linalg.norm(q)
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],

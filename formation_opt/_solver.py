@@ -8,7 +8,7 @@ a formation that fails the check has a failing status whatever IPOPT said.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -166,6 +166,23 @@ class FormationSolver:
         T = np.full(n, max(s.payload.mass_kg * s.gravity / n, 1e-3)) / np.cos(tilt)
         return np.concatenate([q.ravel(), np.maximum(T, s.constraints.min_tension_n)])
 
+    def transported(self, previous: FormationResult, position_m, rotation) -> np.ndarray:
+        """``previous``'s solution moved rigidly with the payload to a new pose.
+
+        Drone positions follow the payload, ``q' = q_L' + R' R^T (q - q_L)``, so every cable
+        keeps its length and its direction in the payload frame; tensions are kept. This is the
+        warm start (and the reference for continuity) at the next waypoint.
+
+        Returns
+        -------
+        ndarray, shape (4 n,)
+        """
+        n = self.system.n
+        q = previous.x[:3 * n].reshape(n, 3)
+        Rn = np.asarray(rotation, float) @ previous.rotation.T
+        q_new = np.asarray(position_m, float)[None, :] + (q - previous.position_m[None, :]) @ Rn.T
+        return np.concatenate([q_new.ravel(), previous.x[3 * n:]])
+
     def _run(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
         solver = self.nlp.warm if which == "warm" else self.nlp.cold
         kw = dict(x0=x0, p=par, lbx=self.nlp.lbx, ubx=self.nlp.ubx, lbg=self.nlp.lbg, ubg=self.nlp.ubg)
@@ -197,14 +214,16 @@ class FormationSolver:
         rotation : array_like, shape (3, 3), optional
             Payload orientation (identity by default).
         warm : FormationResult, optional
-            A previous (nearby) solution: warm start from it. It is compared with
+            A previous (nearby) solution: warm start from it, moved rigidly with the payload
+            (:meth:`transported`). It is compared with
             ``options.refresh_starts`` fresh starts; when the warm start fails or lands worse, a full multistart runs.
         starts : int, optional
             Number of random starts of the multistart (default ``options.starts``).
         rng : numpy.random.Generator, optional
             Default: seeded with ``options.seed``.
         previous_positions_m : array_like, shape (n, 3), optional
-            Among equally good candidates keep the one closest to these (defaults to ``warm``'s).
+            Among equally good candidates keep the one closest to these (default: ``warm``'s
+            positions moved rigidly with the payload, i.e. the closest in payload coordinates).
         refresh : int, optional
             Fresh starts to compare a warm start with (default ``options.refresh_starts``);
             0 for pure continuation along a densely sampled path.
@@ -224,17 +243,22 @@ class FormationSolver:
         starts = self.options.starts_for(self.system.n) if starts is None else int(starts)
         rng = rng if rng is not None else np.random.default_rng(self.options.seed)
         par = self.problem.parameter(pos, R)
-        prev = previous_positions_m if previous_positions_m is not None else (
-            warm.positions_m if warm is not None and warm.x is not None else None)
+        warm_x = None
+        if warm is not None and warm.x is not None:
+            warm_x = self.transported(warm, pos, R)
+        if previous_positions_m is not None:
+            prev = np.asarray(previous_positions_m, float)
+        else:
+            prev = None if warm_x is None else warm_x[:3 * self.system.n].reshape(-1, 3)
 
-        reasons = necessary_conditions(self.system, pos, R)
+        reasons = necessary_conditions(self.system, pos, R, self.problem)
         if reasons:
             return self._failure(pos, R, Status.INFEASIBLE, "; ".join(reasons), [], 0, t0, "precheck")
 
         attempts: list[_Attempt] = []
-        need_multistart = warm is None or warm.x is None
+        need_multistart = warm_x is None
         if not need_multistart:
-            a = self._run("warm", warm.x, par, warm.lam_g, warm.lam_x, origin="warm")
+            a = self._run("warm", warm_x, par, warm.lam_g, warm.lam_x, origin="warm")
             attempts.append(a)
             fresh = [self._run("cold", self.random_start(rng, pos, R), par, origin="fresh")
                      for _ in range(self.options.refresh_starts if refresh is None else refresh)]
@@ -266,7 +290,7 @@ class FormationSolver:
             msg = (f"IPOPT reported {a.backend_status} but the formation failed verification: "
                    f"{a.verification.describe()}")
             res = self._result(a, pos, R, len(attempts), t0)
-            return _replace(res, success=False, status=Status.VERIFICATION_FAILED, message=msg)
+            return replace(res, success=False, status=Status.VERIFICATION_FAILED, message=msg)
         scored = [(violations(self.nlp, a.x, par), a) for a in attempts]
         viol, a = min(scored, key=lambda va: sum(v for v, _, _ in va[0]))
         status = Status.INFEASIBLE if all(x.status is Status.INFEASIBLE for x in attempts) else a.status
@@ -305,11 +329,6 @@ class FormationSolver:
             solve_time_s=time.perf_counter() - t0, starts_tried=tried,
             iterations=a.iterations if a else 0, backend_status=a.backend_status if a else "",
             origin=origin, violated=viol, x=None)
-
-
-def _replace(res: FormationResult, **kw) -> FormationResult:
-    from dataclasses import replace
-    return replace(res, **kw)
 
 
 def solve_formation(system: System, position_m, rotation=None, options: SolverOptions | None = None,
