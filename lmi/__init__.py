@@ -1,0 +1,34 @@
+"""Gain certification with communication delay (seed chapter 7).
+
+Condition 7.16 (Theorem 5), the normalised Theorem 4 LMI with a numpy-verified certificate,
+the exact answer (rightmost characteristic roots, exact delay margin) beside it, sweeps, and the
+``formation-opt certify`` report. Implementation lives in private ``_module.py`` files.
+"""
+
+from ._appendix_b import appendix_b_P
+from ._certify import Certification, certify
+from ._condition import Condition716, condition_716
+from ._exact import DelayMargin, Roots, characteristic_roots, delay_margin, rightmost_root
+from ._matrices import (
+    DelaySystem,
+    Gains,
+    delay_matrices,
+    delay_system,
+    gains_from_system,
+    make_gains,
+)
+from ._simulate import decay_rate, simulate
+from ._solve import BlockLmiResult, LmiProblem, lmi_delay_margin, lmi_max_alpha
+from ._structure import Block, Decomposition, decompose
+from ._theorem4 import LmiResult, Verification, s_star, solve_theorem4, verify_certificate
+
+__all__ = [
+    "Gains", "DelaySystem", "make_gains", "gains_from_system", "delay_matrices", "delay_system",
+    "Condition716", "condition_716",
+    "s_star", "solve_theorem4", "verify_certificate", "LmiResult", "Verification",
+    "Block", "Decomposition", "decompose",
+    "LmiProblem", "BlockLmiResult", "lmi_delay_margin", "lmi_max_alpha",
+    "Roots", "DelayMargin", "characteristic_roots", "rightmost_root", "delay_margin",
+    "simulate", "decay_rate",
+    "Certification", "certify", "appendix_b_P",
+]

@@ -1,0 +1,260 @@
+"""Gain certification: condition 7.16, Theorem 4 (verified), the exact answer and the margins.
+
+:func:`certify` runs everything and returns a :class:`Certification` whose ``to_json()`` is the
+DESIGN.md section 3 contract. Certified means: condition 7.16 holds for every drone *and* a
+Theorem 4 certificate (Q free) at the given delay and decay rate was verified in numpy.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._condition import Condition716, condition_716
+from ._exact import characteristic_roots, delay_margin
+from ._matrices import PHYSICAL, UNIT_MASS, Gains
+from ._solve import BlockLmiResult, LmiProblem, lmi_delay_margin, lmi_max_alpha
+from ._structure import Decomposition, decompose
+from ._theorem4 import Verification, verify_certificate
+
+H_CAP = 100.0  # largest delay searched when no exact delay margin bounds the LMI sweep
+
+
+@dataclass(eq=False)
+class Certification:
+    """Everything the report shows (see :func:`certify`)."""
+
+    gains: Gains
+    convention: str
+    delay_s: float
+    alpha: float
+    decomposition: Decomposition
+    condition: Condition716
+    lmi: BlockLmiResult
+    lmi_q_identity: BlockLmiResult
+    rightmost: complex
+    roots_converged: bool
+    exact_margin_s: float
+    stable_at_zero: bool
+    crossings: list
+    lmi_margin_s: float | None = None
+    lmi_margin_alpha0_s: float | None = None
+    lmi_max_alpha: float | None = None
+    exact_alpha_margin_s: float | None = None
+    exact_alpha_cap_s: float | None = None
+    sweep_rel_tol: float | None = None
+    delays_per_drone: np.ndarray | None = None
+    user: Verification | None = None
+    curve: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+
+    @property
+    def certified(self) -> bool:
+        return bool(self.condition.passed and (self.lmi.certified or (self.user is not None and self.user.ok)))
+
+    @property
+    def exact_decay_rate(self) -> float:
+        return -self.rightmost.real
+
+    @property
+    def delay_independent(self) -> bool:
+        return self.stable_at_zero and not math.isfinite(self.exact_margin_s)
+
+    def to_json(self) -> dict:
+        """The JSON contract of DESIGN.md section 3 (plus details)."""
+        def lmi_dict(r: BlockLmiResult) -> dict:
+            w = r.worst_verification()
+            return {"certified": r.certified, "margin": r.margin, "verified": r.verified,
+                    "solver": r.solver, "status": r.status.value, "solver_status": r.solver_status,
+                    "message": r.message,
+                    "max_eig_s_star": None if w is None else w.s_max_eig,
+                    "seconds": r.seconds}
+        c = self.condition
+        out = {
+            "certified": self.certified,
+            "convention": self.convention,
+            "delay_s": self.delay_s,
+            "alpha": self.alpha,
+            "n_drones": self.gains.n,
+            "drones": list(self.gains.names),
+            "condition_716": {
+                "passed": c.passed,
+                "min_eigenvalue_per_drone": c.min_eigenvalues.tolist(),
+                "passed_per_drone": c.passed_per_drone.tolist(),
+                "delays_s": (self.gains.delay_s if self.delays_per_drone is None
+                             else self.delays_per_drone).tolist(),
+                "matrices": c.matrices.tolist(),
+            },
+            "lmi": {**lmi_dict(self.lmi), "q": "free",
+                    "normalisation": "max t s.t. tI <= P <= I, tI <= Q <= I, S* <= -tI"},
+            "lmi_q_identity": {**lmi_dict(self.lmi_q_identity), "q": "identity",
+                               "normalisation": "Q = I, max t s.t. P >= tI, S* <= -tI"},
+            "exact": {
+                "rightmost_root_real": self.rightmost.real,
+                "rightmost_root_imag": abs(self.rightmost.imag),
+                "decay_rate": self.exact_decay_rate,
+                "decay_rate_holds": bool(self.rightmost.real < -self.alpha),
+                "converged": self.roots_converged,
+            },
+            "delay_margin": {
+                "lmi_s": self.lmi_margin_s,
+                "lmi_alpha0_s": self.lmi_margin_alpha0_s,
+                "exact_alpha_s": self.exact_alpha_margin_s,
+                "exact_alpha_searched_up_to_s": self.exact_alpha_cap_s,
+                "exact_s": self.exact_margin_s if math.isfinite(self.exact_margin_s) else None,
+                "delay_independent": self.delay_independent,
+                "stable_without_delay": self.stable_at_zero,
+                "crossings": [{"omega_rad_s": w, "delay_s": h} for w, h in self.crossings],
+            },
+            "decay_rate": {"lmi_max_alpha": self.lmi_max_alpha, "exact": self.exact_decay_rate},
+            "sweep_relative_tolerance": self.sweep_rel_tol,
+            "structure": {"kind": self.decomposition.kind, "blocks": len(self.decomposition.blocks),
+                          "block_sizes": sorted({b.A1.shape[0] for b in self.decomposition.blocks})},
+            "seconds": self.seconds,
+        }
+        if self.user is not None:
+            out["user_certificate"] = self.user.as_dict()
+        return out
+
+
+def _exact(dec: Decomposition, h: float, hints: dict | None = None):
+    """Rightmost root over all blocks; ``hints`` carries each block's last Chebyshev degree."""
+    roots = []
+    for k, b in enumerate(dec.blocks):
+        N0 = 12 if hints is None else max(12, hints.get(k, 12) * 2 // 3)
+        r = characteristic_roots(b.A1, b.A2, h, count=1, N0=N0)
+        if hints is not None and r.N:
+            hints[k] = r.N
+        roots.append(r)
+    k = int(np.argmax([r.rightmost.real for r in roots]))
+    return roots[k].rightmost, all(r.converged for r in roots)
+
+
+EXACT_ALPHA_CAP = 30.0  # largest delay searched for the exact "decay rate alpha" limit
+
+
+def exact_alpha_margin(dec: Decomposition, alpha: float, h_hint: float,
+                       h_cap: float = EXACT_ALPHA_CAP) -> float | None:
+    """Smallest delay at which the exact rightmost root reaches ``-alpha``.
+
+    So every delay below it keeps the decay rate alpha. Marches ``h`` (a fine linear grid up
+    to ``h_hint``, then steps of x1.25 up to ``h_cap``) and refines the first bracket with
+    Brent's method. Returns 0 when the decay rate fails already at ``h = 0`` and None when it
+    holds up to ``h_cap``.
+    """
+    from scipy.optimize import brentq
+
+    hints: dict = {}
+    f = lambda h: _exact(dec, h, hints)[0].real + alpha  # noqa: E731
+    if f(0.0) >= 0:
+        return 0.0
+    grid = list(np.linspace(0.0, h_hint, 11)[1:])
+    x = h_hint
+    while x < h_cap:
+        x = min(1.25 * x, h_cap)
+        grid.append(x)
+    prev = 0.0
+    for x in grid:
+        if f(x) >= 0:
+            return float(brentq(f, prev, x, xtol=1e-7 * x))
+        prev = x
+    return None
+
+
+def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = None,
+            alpha: float = 1.0, sweeps: bool = True, curve_points: int = 41,
+            user_P: np.ndarray | None = None, user_Q: np.ndarray | None = None,
+            structured: bool = True, progress: bool = False) -> Certification:
+    """Certify controller gains against a communication delay.
+
+    Parameters
+    ----------
+    gains : Gains
+    unit_mass : bool
+        The seed's matrices without masses (default: physical, velocity rows / m_i).
+    delay_s : float, optional
+        One delay for every drone (default: the gains' per-drone delays; the LMI and the exact
+        analysis use ``max_i T_i``).
+    alpha : float
+        Decay rate to certify (> 0).
+    sweeps : bool
+        Also compute the LMI delay margin (at alpha and at alpha = 0), the largest certified
+        decay rate, and the rightmost-root curve for the plot.
+    curve_points : int
+        Delays on the plot's curve.
+    user_P, user_Q : ndarray, shape (6n, 6n), optional
+        Verify-only mode: check a given certificate (Q defaults to I).
+    structured : bool
+        Use the exact axis/mode decomposition when the gains allow it.
+    progress : bool
+        tqdm bars on the sweeps.
+    """
+    secs: dict = {}
+    t0 = time.perf_counter()
+    T = gains.delay_s if delay_s is None else np.full(gains.n, float(delay_s))
+    h = float(np.max(T))
+    cond = condition_716(gains, T)
+    dec = decompose(gains, unit_mass, use_axes=structured, use_modes=structured)
+    secs["condition_and_structure"] = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    prob = LmiProblem(dec, "free", dpp=None if sweeps else False)
+    lmi = prob.solve(h, alpha)
+    prob_i = LmiProblem(dec, "identity", dpp=False)
+    lmi_i = prob_i.solve(h, alpha)
+    secs["lmi"] = time.perf_counter() - t1
+
+    t2 = time.perf_counter()
+    right, conv = _exact(dec, h)
+    margins = [delay_margin(b.A1, b.A2) for b in dec.blocks]
+    stable0 = all(m.stable_at_zero for m in margins)
+    hmarg = 0.0 if not stable0 else min(m.delay_s for m in margins)
+    cross = sorted({c for m in margins for c in m.crossings}, key=lambda c: c[1])
+    secs["exact"] = time.perf_counter() - t2
+
+    user = None
+    if user_P is not None:
+        from ._matrices import delay_system
+        full = delay_system(gains, unit_mass, h)
+        user = verify_certificate(user_P, user_Q, full, alpha)
+
+    cert = Certification(gains, UNIT_MASS if unit_mass else PHYSICAL, h, float(alpha), dec, cond,
+                         lmi, lmi_i, right, conv, float(hmarg), stable0, cross, user=user,
+                         delays_per_drone=np.array(T, float))
+    if sweeps:
+        t3 = time.perf_counter()
+        cap = hmarg if math.isfinite(hmarg) and hmarg > 0 else H_CAP
+        start = h if h > 0 else 0.01
+        rt = 1e-3 if prob.dpp else 1e-2  # each unstructured solve is a recompilation
+        cert.sweep_rel_tol = rt
+        cert.lmi_margin_s = lmi_delay_margin(prob, alpha, h_start=min(start, cap), h_cap=cap,
+                                             rel_tol=rt, progress=progress)
+        cert.lmi_margin_alpha0_s = lmi_delay_margin(prob, 0.0, h_start=min(start, cap), h_cap=cap,
+                                                    rel_tol=rt, progress=progress)
+        cap_a = max(-right.real, 0.0)
+        cert.lmi_max_alpha = (lmi_max_alpha(prob, h, alpha_cap=cap_a, rel_tol=rt, progress=progress)
+                              if cap_a > 0 else 0.0)
+        secs["sweeps"] = time.perf_counter() - t3
+        t4 = time.perf_counter()
+        top = max(2.0 * h, 1.5 * (cert.lmi_margin_alpha0_s or 0.0), 0.1)
+        if math.isfinite(hmarg) and hmarg > 0:
+            top = max(top, 1.5 * hmarg)
+        small = max(b.A1.shape[0] for b in dec.blocks) <= 12
+        cap_e = min(hmarg, EXACT_ALPHA_CAP) if small else top
+        cert.exact_alpha_margin_s = exact_alpha_margin(dec, alpha, top, cap_e)
+        cert.exact_alpha_cap_s = cap_e
+        if cert.exact_alpha_margin_s:
+            top = max(top, 1.3 * cert.exact_alpha_margin_s)
+        if math.isfinite(hmarg) and hmarg > 0:
+            top = min(top, 3.0 * hmarg)
+        hs = np.linspace(0.0, top, curve_points)
+        hints: dict = {}
+        re = [_exact(dec, float(x), hints)[0].real for x in hs]
+        cert.curve = {"delay_s": hs.tolist(), "rightmost_real": re}
+        secs["curve"] = time.perf_counter() - t4
+    secs["total"] = time.perf_counter() - t0
+    cert.seconds = secs
+    return cert

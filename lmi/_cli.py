@@ -1,0 +1,76 @@
+"""``formation-opt certify``: parse, validate, run :func:`lmi.certify`, write outputs atomically."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from formation_opt import InputError, load_system
+from formation_opt._io import atomic_write_json, atomic_write_text
+
+
+def _check_number(value, key: str, *, positive: bool = False) -> float | None:
+    if value is None:
+        return None
+    x = float(value)
+    if not math.isfinite(x):
+        raise InputError(f"expected a finite number, got {value!r}", key=key)
+    if positive and x <= 0:
+        raise InputError(f"expected a positive number, got {value!r}", key=key)
+    if not positive and x < 0:
+        raise InputError(f"expected a number >= 0 (seconds), got {value!r}", key=key)
+    return x
+
+
+def _load_matrix(path: str | None, key: str, d: int) -> np.ndarray | None:
+    if path is None:
+        return None
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("file not found", source=str(path), key=key)
+    try:
+        m = np.loadtxt(p, delimiter="," if p.suffix == ".csv" else None, ndmin=2)
+    except ValueError as exc:
+        raise InputError(f"expected a whitespace- or comma-separated matrix: {exc}", source=str(path), key=key) from None
+    if m.shape != (d, d) or not np.all(np.isfinite(m)):
+        raise InputError(f"expected a finite {d} x {d} matrix (state order of eq. 7.22), got shape {m.shape}",
+                         source=str(path), key=key)
+    return m
+
+
+def run_certify(args) -> int:
+    """Run the certify subcommand; returns 0 (certified), 1 (not certified). Raises InputError."""
+    from ._certify import certify
+    from ._matrices import gains_from_system
+    from ._report import markdown, save_plot, summary
+
+    delay = _check_number(getattr(args, "delay", None), "--delay")
+    alpha = _check_number(getattr(args, "alpha", 1.0), "--alpha", positive=True)
+    system = load_system(args.system, require_payload=False)
+    gains = gains_from_system(system, delay)
+    d = 6 * gains.n
+    user_P = _load_matrix(getattr(args, "verify_p", None), "--verify-p", d)
+    user_Q = _load_matrix(getattr(args, "verify_q", None), "--verify-q", d)
+    if user_Q is not None and user_P is None:
+        raise InputError("--verify-q needs --verify-p", key="--verify-q")
+    quiet = bool(getattr(args, "quiet", False))
+    sweeps = not bool(getattr(args, "no_sweep", False))
+    cert = certify(gains, unit_mass=bool(args.unit_mass), alpha=alpha, sweeps=sweeps,
+                   user_P=user_P, user_Q=user_Q, progress=not quiet and sys.stderr.isatty())
+    result = cert.to_json()
+    result["system"] = system.source
+    if args.report:
+        rep = Path(args.report)
+        plot = rep.with_name(rep.stem + "_rightmost.png")
+        saved = save_plot(cert, plot)
+        result["plot"] = str(saved) if saved else None
+        atomic_write_text(rep, markdown(cert, plot.name if saved else None))
+        result["report"] = str(rep)
+    if args.json:
+        atomic_write_json(args.json, result)
+    if not quiet:
+        print(summary(cert))
+    return 0 if cert.certified else 1

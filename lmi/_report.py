@@ -1,0 +1,195 @@
+"""Markdown report, plot and terminal summary of a :class:`~lmi._certify.Certification`."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from formation_opt._io import atomic_savefig
+
+from ._certify import Certification
+
+SEED_NOTE = ("The seed (chapter 7.3) prints diag(2.7750, 1.2750, 1.2750) for condition 7.16 with "
+             "its gains; its own formula gives diag(3.00375, 1.50375, 1.50375). This report uses the "
+             "formula. Both are positive definite.")
+
+
+def _fmt(x, nd=4) -> str:
+    if x is None:
+        return "none"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "inf"
+    return f"{x:.{nd}g}"
+
+
+def _mat(m: np.ndarray) -> str:
+    m = np.asarray(m)
+    if np.allclose(m, np.diag(np.diag(m))):
+        return "diag(" + ", ".join(f"{v:.6g}" for v in np.diag(m)) + ")"
+    return "[" + "; ".join(", ".join(f"{v:.6g}" for v in row) for row in m) + "]"
+
+
+def convention_text(c: Certification) -> str:
+    if c.convention == "unit_mass":
+        return ("unit mass: the seed's matrices of eqs. 7.23-7.25 as printed (no masses; gains are "
+                "per unit mass)")
+    return ("physical: each drone's velocity rows divided by its mass m_i ("
+            + ", ".join(f"{m:g} kg" for m in c.gains.masses_kg[:6])
+            + (", ..." if c.gains.n > 6 else "") + ")")
+
+
+def save_plot(c: Certification, path: str | Path) -> Path | None:
+    """Rightmost root's real part against the delay, with the LMI-certified range marked."""
+    if not c.curve:
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hs = np.array(c.curve["delay_s"])
+    re = np.array(c.curve["rightmost_real"])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(hs, re, "-", color="C0", label="exact: Re of the rightmost root")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.axhline(-c.alpha, color="C3", ls="--", lw=1, label=f"-alpha = {-c.alpha:g}")
+    if c.lmi_margin_s:
+        ax.axvspan(0, c.lmi_margin_s, color="C2", alpha=0.25,
+                   label=f"LMI certifies decay {c.alpha:g}: h <= {c.lmi_margin_s:.4g} s")
+    if c.lmi_margin_alpha0_s and c.lmi_margin_alpha0_s > (c.lmi_margin_s or 0):
+        ax.axvspan(c.lmi_margin_s or 0, c.lmi_margin_alpha0_s, color="C2", alpha=0.1,
+                   label=f"LMI certifies stability: h <= {c.lmi_margin_alpha0_s:.4g} s")
+    if c.exact_alpha_margin_s and c.exact_alpha_margin_s <= hs[-1]:
+        ax.axvline(c.exact_alpha_margin_s, color="C3", ls=":", lw=1,
+                   label=f"exact: decay rate {c.alpha:g} up to h = {c.exact_alpha_margin_s:.4g} s")
+    if math.isfinite(c.exact_margin_s) and c.exact_margin_s <= hs[-1]:
+        ax.axvline(c.exact_margin_s, color="C1", ls=":", label=f"exact delay margin {c.exact_margin_s:.4g} s")
+    ax.axvline(c.delay_s, color="0.4", lw=1, label=f"delay {c.delay_s:g} s")
+    ax.set_xlabel("delay h (s)")
+    ax.set_ylabel("max Re(s)")
+    ax.set_title(f"Rightmost characteristic root ({c.convention})")
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    try:
+        return atomic_savefig(path, fig)
+    finally:
+        plt.close(fig)
+
+
+def markdown(c: Certification, plot_name: str | None = None) -> str:
+    """The Markdown report."""
+    g = c.gains
+    L = []
+    L.append("# Delay certification (seed chapter 7)\n")
+    L.append(f"**Verdict: {'CERTIFIED' if c.certified else 'NOT CERTIFIED'}** at delay "
+             f"h = {c.delay_s:g} s and decay rate alpha = {c.alpha:g} "
+             "(condition 7.16 for every drone and a numpy-verified Theorem 4 certificate).\n")
+    L.append(f"- Convention: {convention_text(c)}.")
+    L.append("- State per drone [qt_i - q*_i; d/dt qt_i], stacked (6n); single worst-case delay "
+             "h = max_i T_i.")
+    if c.decomposition.reduced:
+        L.append(f"- Structure used: {c.decomposition.kind}, {len(c.decomposition.blocks)} distinct "
+                 "block(s); restricting P, Q to it is exact (group averaging).\n")
+    else:
+        L.append("- Structure used: none (the gains have no common axes and the drones are not "
+                 "identical): the full 6n-state problem.\n")
+    L.append("## Gains\n")
+    L.append("| drone | mass (kg) | K_p | K_d | delay T_i (s) |")
+    L.append("|---|---|---|---|---|")
+    for i in range(min(g.n, 12)):
+        L.append(f"| {g.names[i]} | {g.masses_kg[i]:g} | {_mat(g.kp[i])} | {_mat(g.kd[i])} | "
+                 f"{g.delay_s[i]:g} |")
+    if g.n > 12:
+        L.append(f"| ... ({g.n - 12} more) | | | | |")
+    nz = [(i, j) for i in range(g.n) for j in range(g.n) if i != j and np.abs(g.kp_coupling[i, j]).max() + np.abs(g.kd_coupling[i, j]).max() > 0]
+    if nz:
+        i, j = nz[0]
+        same = all(np.allclose(g.kp_coupling[a, b], g.kp_coupling[i, j]) and np.allclose(g.kd_coupling[a, b], g.kd_coupling[i, j]) for a, b in nz)
+        L.append(f"\nCoupling: {len(nz) // 2} neighbour pair(s); "
+                 + ("every pair: " if same else f"e.g. pair ({g.names[i]}, {g.names[j]}): ")
+                 + f"K_p_ij = {_mat(g.kp_coupling[i, j])}, K_d_ij = {_mat(g.kd_coupling[i, j])}.\n")
+    else:
+        L.append("\nNo coupling (K_p_ij = K_d_ij = 0).\n")
+
+    L.append("## Condition 7.16 (Theorem 5)\n")
+    L.append("K_d_i - n T_i I - (1/4) sum_{j != i} (T_j K_p_ij^2 + K_d_ij) > 0 for every drone "
+             "(mass-free).\n")
+    L.append("| drone | matrix | min eigenvalue | passed |")
+    L.append("|---|---|---|---|")
+    for i in range(min(g.n, 12)):
+        L.append(f"| {g.names[i]} | {_mat(c.condition.matrices[i])} | "
+                 f"{c.condition.min_eigenvalues[i]:.6g} | {'yes' if c.condition.passed_per_drone[i] else 'NO'} |")
+    L.append(f"\n{SEED_NOTE}\n")
+
+    L.append("## Theorem 4 LMI (eq. 7.2)\n")
+    L.append("S* = [[Abar^T P + P Abar + hQ, h e^{alpha h} Abar^T P A2], [.., -hQ]], "
+             "Abar = A1 + alpha I + A2 e^{alpha h}. Normalised (never a bare feasibility "
+             "problem); a certificate counts only after numpy confirms P > 0, Q > 0, S* < 0.\n")
+    L.append("| Q | normalisation | status | margin t* | max eig S* | verified | solver |")
+    L.append("|---|---|---|---|---|---|---|")
+    for name, r, norm in (("free", c.lmi, "tI <= P, Q <= I, S* <= -tI"),
+                          ("I (seed)", c.lmi_q_identity, "P >= tI, S* <= -tI")):
+        w = r.worst_verification()
+        L.append(f"| {name} | {norm} | {r.status.value} | {_fmt(r.margin)} | "
+                 f"{_fmt(None if w is None else w.s_max_eig)} | {'yes' if r.verified else 'no'} | {r.solver} |")
+    L.append("\nFixing Q = I (as the seed did) is more conservative than leaving Q free.")
+    if c.user is not None:
+        u = c.user
+        L.append(f"\nUser-supplied certificate (verify-only): min eig P = {u.p_min_eig:.4g}, "
+                 f"min eig Q = {u.q_min_eig:.4g}, max eig S* = {u.s_max_eig:.4g}: "
+                 f"{'VALID' if u.ok else 'NOT valid'}.")
+    L.append("")
+
+    L.append("## Exact answer\n")
+    r = c.rightmost
+    holds = r.real < -c.alpha
+    L.append(f"- Rightmost characteristic root at h = {c.delay_s:g} s: {r.real:.6g} "
+             f"{'+-' if abs(r.imag) > 0 else ''}{abs(r.imag):.6g}i (spectral discretisation of the "
+             f"infinitesimal generator, Newton-polished; converged: {'yes' if c.roots_converged else 'no'}).")
+    L.append(f"- Exact decay rate {c.exact_decay_rate:.6g} {'>' if holds else '<='} alpha = {c.alpha:g}: "
+             f"the requested decay rate {'holds' if holds else 'does NOT hold'}.")
+    if not c.stable_at_zero:
+        L.append("- The system is unstable even without delay.")
+    elif c.delay_independent:
+        L.append("- Exact delay margin: **none** (no crossing frequency: stable for every delay, "
+                 "delay independent).")
+    else:
+        w, hh = c.crossings[0]
+        L.append(f"- Exact delay margin: **{c.exact_margin_s:.6g} s** (first crossing at omega = {w:.6g} rad/s).")
+    L.append("")
+    L.append("## Margins: how conservative is the LMI\n")
+    L.append("| quantity | LMI (Q free) | exact |")
+    L.append("|---|---|---|")
+    ex = "inf (delay independent)" if c.delay_independent else _fmt(c.exact_margin_s, 6)
+    exa = c.exact_alpha_margin_s
+    exa_txt = (f"> {c.exact_alpha_cap_s:.4g} (not reached in the search)"
+               if exa is None and c.exact_alpha_cap_s else _fmt(exa, 6))
+    L.append(f"| largest delay with decay rate {c.alpha:g} (s) | {_fmt(c.lmi_margin_s, 6)} | {exa_txt} |")
+    L.append(f"| largest stable delay (s) | {_fmt(c.lmi_margin_alpha0_s, 6)} (alpha -> 0) | {ex} |")
+    L.append(f"| largest decay rate at h = {c.delay_s:g} s | {_fmt(c.lmi_max_alpha, 6)} | "
+             f"{c.exact_decay_rate:.6g} |")
+    if c.lmi_margin_s is None:
+        L.append("\n(sweeps skipped)")
+    L.append("")
+    if plot_name:
+        L.append(f"![rightmost root against delay]({plot_name})\n")
+        L.append("Shaded: delays the LMI certifies (dark: with decay rate alpha; light: stability).\n")
+    return "\n".join(L) + "\n"
+
+
+def summary(c: Certification) -> str:
+    """A short terminal summary."""
+    d = c.to_json()
+    lines = [
+        f"certify: {'CERTIFIED' if c.certified else 'NOT CERTIFIED'}  ({c.convention}, h = {c.delay_s:g} s, alpha = {c.alpha:g})",
+        f"  condition 7.16: {'pass' if c.condition.passed else 'FAIL'} (min eig per drone "
+        + ", ".join(f"{v:.5g}" for v in c.condition.min_eigenvalues[:6]) + (" ..." if c.gains.n > 6 else "") + ")",
+        f"  Theorem 4, Q free: {c.lmi.status.value}, margin {_fmt(c.lmi.margin)}, verified {'yes' if c.lmi.verified else 'no'};"
+        f"  Q = I: {c.lmi_q_identity.status.value}",
+        f"  exact rightmost root {c.rightmost.real:.5g}{'+-' + format(abs(c.rightmost.imag), '.4g') + 'i' if c.rightmost.imag else ''}"
+        f" (decay rate {'holds' if d['exact']['decay_rate_holds'] else 'fails'})",
+        "  delay margin: LMI " + _fmt(c.lmi_margin_s) + " s, exact "
+        + ("none (delay independent)" if c.delay_independent else _fmt(c.exact_margin_s) + " s"),
+    ]
+    return "\n".join(lines)

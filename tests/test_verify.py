@@ -1,0 +1,94 @@
+"""The independent verifier: each physics check catches its own violation, in SI units."""
+
+import numpy as np
+import pytest
+
+import formation_opt as fo
+
+from conftest import DATA
+
+PLATE = fo.load_system(DATA / "rigid_plate_4.yaml")
+WP = PLATE.waypoints[2]
+
+
+@pytest.fixture(scope="module")
+def good():
+    r = fo.FormationSolver(PLATE).solve(WP.position_m, WP.rotation)
+    assert r.success
+    return r
+
+
+def check(q, T, refs=None, system=PLATE):
+    return fo.verify_formation(system, WP.position_m, WP.rotation, q, T, refs)
+
+
+def test_good_formation_passes(good):
+    v = check(good.positions_m, good.tensions_n, good.references_m)
+    assert v.passed and not v.failed
+    assert set(v.residuals) >= {"cable_length", "force_balance", "moment_balance", "tension_min",
+                                "thrust_limit", "safe_distance", "min_altitude", "controller_8_2"}
+
+
+def test_scaled_tensions_break_force_balance(good):
+    v = check(good.positions_m, good.tensions_n * 1.01)
+    assert "force_balance" in v.failed
+    # 1 % of the payload weight (0.9 kg * 9.81) is about 0.088 N
+    assert v.residuals["force_balance"] == pytest.approx(0.01 * 0.9 * 9.81, rel=0.05)
+
+
+def test_swapped_tensions_break_moment_balance(good):
+    T = good.tensions_n.copy()
+    T[[0, 2]] = T[[2, 0]]
+    v = check(good.positions_m, T)
+    assert "moment_balance" in v.failed
+
+
+def test_negative_tension_is_caught(good):
+    T = good.tensions_n.copy()
+    T[1] = -0.5
+    v = check(good.positions_m, T)
+    assert "tension_min" in v.failed
+    assert v.residuals["tension_min"] == pytest.approx(0.5)
+
+
+def test_thrust_limit_just_below_thrust_is_caught(good):
+    mu = np.linalg.norm(good.thrusts_n, axis=1)
+    data = {"drones": [{"name": d.name, "mass": d.mass_kg, "cable_length": d.cable_length_m,
+                        "max_thrust": float(mu[i] - 1e-3) if i == 3 else d.max_thrust_n}
+                       for i, d in enumerate(PLATE.drones)],
+            "payload": {"mass": 0.9, "attachments": PLATE.payload.attachments_m.tolist()},
+            "constraints": {"safe_distance": 0.8, "min_altitude": 0.3},
+            "controller": {"model": "integral"}}
+    tight = fo.system_from_dict(data, "tight.yaml")
+    v = check(good.positions_m, good.tensions_n, system=tight)
+    assert v.failed == ["thrust_limit"]
+    assert v.residuals["thrust_limit"] == pytest.approx(1e-3, rel=1e-3)
+
+
+def test_altitude_checks(good):
+    data = {"drones": [{"name": d.name, "mass": d.mass_kg, "cable_length": d.cable_length_m,
+                        "max_thrust": d.max_thrust_n} for d in PLATE.drones],
+            "payload": {"mass": 0.9, "attachments": PLATE.payload.attachments_m.tolist()},
+            "constraints": {"safe_distance": 0.8, "equal_altitude": True,
+                            "min_altitude": float(good.positions_m[:, 2].min() + 1e-4)},
+            "controller": {"model": "integral"}}
+    s = fo.system_from_dict(data, "alt.yaml")
+    v = check(good.positions_m, good.tensions_n, system=s)
+    assert "min_altitude" in v.failed and "equal_altitude" in v.failed
+    assert v.residuals["min_altitude"] == pytest.approx(1e-4, rel=1e-6)
+
+
+def test_wrong_reference_breaks_relation_8_2(good):
+    refs = good.references_m.copy()
+    refs[0, 2] += 1e-3  # 1 mm off: K_p,z = 12 N/m, plus coupling -> ~0.0165 N thrust error
+    v = check(good.positions_m, good.tensions_n, refs)
+    assert v.failed == ["controller_8_2"]
+    assert v.residuals["controller_8_2"] == pytest.approx(np.linalg.norm(
+        PLATE.controller.kp[0] @ [0, 0, 1e-3] + 3 * 1.5 * np.array([0, 0, 1e-3])), rel=1e-6)
+
+
+def test_non_finite_is_caught(good):
+    q = good.positions_m.copy()
+    q[0, 0] = np.nan
+    v = check(q, good.tensions_n)
+    assert not v.passed and v.failed == ["finite"]
