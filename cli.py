@@ -46,7 +46,8 @@ def _add_calibrate(sub) -> None:
     p.add_argument("--system", required=True, help="system YAML (drones, cables, gains)")
     p.add_argument("-o", "--output", default="payload.yaml", help="payload YAML to write")
     p.add_argument("--report", default=None,
-                   help="JSON diagnostics (default: OUTPUT stem + .report.json; 'none' to skip)")
+                   help="JSON diagnostics, a file other than OUTPUT (default: OUTPUT stem + "
+                        ".report.json; 'none' to skip)")
     p.add_argument("--format", choices=("auto", "long", "wide"), default="auto",
                    help="log layout; wide = t, <drone>_x, ..., <drone>_z_ref (default: auto)")
     p.add_argument("--robust", choices=("huber", "soft_l1", "cauchy", "none"), default="huber",
@@ -154,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args))
     except InputError as exc:
         print(f"formation-opt {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output that cannot be written, a file that vanished mid-run
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"formation-opt {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

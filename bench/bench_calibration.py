@@ -56,6 +56,8 @@ def baseline(system, q: np.ndarray, qref: np.ndarray) -> np.ndarray:
     """
     from formation_opt import stiffness_matrix
     from formation_opt._rotation import skew
+    # Deliberately independent per-sample code (a cross-check of the vectorised pipeline); the
+    # gain sums of eq. 8.2 still come from the shared formation_opt.stiffness_matrix.
     L = stiffness_matrix(system.controller)
     lengths = system.cable_lengths_m
     n = system.n

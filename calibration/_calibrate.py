@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -107,6 +108,8 @@ def calibrate(log: HoverLog | str, system, *, fmt: str = "auto", robust: str = "
         Too few steady samples or degenerate geometry (exit 1), with the explanation.
     """
     check_system(system)
+    if not (math.isfinite(smooth_s) and smooth_s >= 0):
+        raise InputError(f"expected a finite time >= 0 s, got {smooth_s!r}", key="--smooth-s")
     if robust not in ROBUST:
         raise InputError(f"expected one of {', '.join(ROBUST)}, got {robust!r}", key="--robust")
     if not isinstance(log, HoverLog):
@@ -119,7 +122,8 @@ def calibrate(log: HoverLog | str, system, *, fmt: str = "auto", robust: str = "
         raise CalibrationError(_no_steady_text(sel, min_samples))
     m = sel.mask
     wid = sel.window_id[m]
-    half = int(round(0.5 * smooth_s / sel.period_s)) if smooth_s > 0 else 0
+    # half-width in samples; never more than the log (a longer average is the window mean)
+    half = int(min(round(0.5 * smooth_s / sel.period_s), sel.total)) if smooth_s > 0 else 0
     q = smooth_in_windows(log.positions_m[m], wid, half)
     geo = cable_geometry(system, q, log.references_m[m])
     weight = float(np.median(geo.forces_n[:, :, 2].sum(axis=1)))
@@ -143,7 +147,7 @@ def calibrate(log: HoverLog | str, system, *, fmt: str = "auto", robust: str = "
     cfg_mass = pay.mass_kg if pay.mass_kg > 0 else None
     user = compare_frames(est.attachments_m, pay.attachments_m) if pay.attachments_given else None
     z_down = bool(np.mean(geo.rotations[:, 2, 2]) < 0)
-    warnings = _warnings(est, sel, log, cfg_mass, user, slack, z_down)
+    warnings = _warnings(est, sel, log, cfg_mass, user, slack, z_down, gravity=system.gravity)
     return CalibrationResult(estimate=est, selection=sel, log=log, names=tuple(system.names),
                              configured_mass_kg=cfg_mass, user_frame=user, slack_dropped=slack,
                              z_down=z_down, warnings=warnings)
@@ -173,7 +177,8 @@ def recommendation(direction: np.ndarray | None = None) -> str:
             "level, +-12 deg roll, +-12 deg pitch)" + extra)
 
 
-def _warnings(est: Estimate, sel, log, cfg_mass, user, slack, z_down) -> list[str]:
+def _warnings(est: Estimate, sel, log, cfg_mass, user, slack, z_down, *, gravity: float
+              ) -> list[str]:
     out = []
     if not est.observable:
         out.append(f"COM along gravity unobservable: tilt spread {est.tilt_spread_deg:.2f} deg, "
@@ -184,7 +189,7 @@ def _warnings(est: Estimate, sel, log, cfg_mass, user, slack, z_down) -> list[st
         out.append(f"estimated payload mass {est.mass_kg:.4f} kg differs from the configured "
                    f"{cfg_mass:.4f} kg by {100 * (est.mass_kg / cfg_mass - 1):+.1f} %: check the "
                    "controller gains (kp, kp_coupling) and cable lengths, which scale the forces")
-    W = est.mass_kg * 9.81
+    W = est.mass_kg * gravity                  # the system file's g (DESIGN.md §1)
     if est.residual_rms["net_horizontal_force_n"] > 0.05 * max(W, 1e-9):
         out.append(f"net horizontal cable force {est.residual_rms['net_horizontal_force_n']:.3f} N "
                    "RMS (> 5 % of the weight): not a static balance (wind, drag, wrong gains?)")

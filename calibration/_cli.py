@@ -8,6 +8,7 @@ flagged); 2 bad input (raised as InputError, printed by cli.py).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -19,8 +20,12 @@ from formation_opt._io import atomic_write_csv
 from ._calibrate import calibrate
 from ._geometry import CalibrationError
 from ._log import log_to_frame
-from ._output import write_outputs
+from ._output import check_output_path, write_outputs
 from ._simulate import default_orientations, predicted_conditioning, simulate_log
+
+MAX_BOOTSTRAP = 100_000
+MAX_SIM_FRAMES = 2_000_000
+MAX_POSITION_M = 1.0e4
 
 
 def _opt(args, name, default):
@@ -28,50 +33,85 @@ def _opt(args, name, default):
     return default if v is None else v
 
 
+def _number(args, name: str, default, lo=None, hi=None, *, lo_open=False, hi_open=False,
+            unit: str = "", integer: bool = False):
+    """A numeric option, required finite and within ``[lo, hi]`` (open ends as flagged)."""
+    v = _opt(args, name, default)
+    if v is None:
+        return None
+    key = "--" + name.replace("_", "-")
+    if hi is None:
+        rng = "" if lo is None else f"{'>' if lo_open else '>='} {lo:g}"
+    else:
+        rng = (f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+               if lo is not None else f"{'<' if hi_open else '<='} {hi:g}")
+    what = f"a finite {'integer' if integer else 'number'} {rng}{(' ' + unit) if unit else ''}"
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if ok and lo is not None:
+        ok = v > lo if lo_open else v >= lo
+    if ok and hi is not None:
+        ok = v < hi if hi_open else v <= hi
+    if not ok:
+        raise InputError(f"expected {what}, got {v!r}", key=key)
+    return v
+
+
 def _same_file(a: str | Path, b: str | Path) -> bool:
     try:
-        return Path(a).resolve() == Path(b).resolve()
+        if Path(a).resolve() == Path(b).resolve():
+            return True
+        return Path(a).exists() and Path(b).exists() and Path(a).samefile(b)
     except OSError:  # pragma: no cover
         return False
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    """Run the calibration; returns the exit status (InputError propagates: exit 2)."""
+    """Run the calibration; returns the exit status (InputError propagates: exit 2).
+
+    Every option and every output path is checked before the log is read: numbers must be
+    finite and in range, ``-o`` and ``--report`` must be writable files (not folders), differ
+    from each other and from the inputs.
+    """
     quiet = _opt(args, "quiet", False)
+    steady = {}
+    for name, lo, lo_open in (("max_speed", 0, True), ("max_accel", 0, True),
+                              ("min_window_s", 0, True), ("settle_s", 0, False),
+                              ("trim_s", 0, False)):
+        v = _number(args, name, None, lo, None, lo_open=lo_open,
+                    unit="m/s" if name == "max_speed" else "m/s^2" if name == "max_accel" else "s")
+        if v is not None:
+            steady[name] = float(v)
+    bad = _number(args, "max_bad_fraction", 0.2, 0, 1, hi_open=True)
+    smooth = _number(args, "smooth_s", 0.5, 0, None, unit="s")
+    n_boot = _number(args, "bootstrap", 200, 0, MAX_BOOTSTRAP, integer=True)
+    seed = _number(args, "seed", 0, 0, None, integer=True)
     system = load_system(args.system, require_payload=False)
     raw = read_yaml(args.system)
-    output = Path(args.output)
+    output = check_output_path(args.output, "-o")
     report = _opt(args, "report", None)
     if report is None:
         report = output.with_name(output.stem + ".report.json")
     elif str(report).lower() == "none":
         report = None
-    for out in [output] + ([report] if report is not None else []):
+    for out, key in [(args.output, "-o")] + ([(report, "--report")] if report is not None else []):
         for inp, what in ((args.log, "the log"), (args.system, "the system file")):
             if _same_file(out, inp):
-                raise InputError(f"output would overwrite {what}", source=str(out), key="-o/--report")
+                raise InputError(f"output would overwrite {what}", source=str(out), key=key)
+    if report is not None and _same_file(output, report):
+        raise InputError(f"the JSON report would replace the payload YAML {output}: give "
+                         "--report a different file (or 'none')", source=str(report),
+                         key="--report")
+    if report is not None:
+        report = check_output_path(report, "--report")
     frame = _opt(args, "frame", "attachment")
     if frame == "user" and not system.payload.attachments_given:
         raise InputError("--frame user needs payload.attachments in the system file to define "
                          "that frame", source=system.source, key="payload.attachments")
-    steady = {k: getattr(args, k) for k in ("max_speed", "max_accel", "min_window_s", "settle_s", "trim_s")
-              if getattr(args, k, None) is not None}
-    for k, v in steady.items():
-        if not (v > 0 or (k in ("settle_s", "trim_s") and v == 0)):
-            raise InputError(f"expected a positive number, got {v}", key=f"--{k.replace('_', '-')}")
-    bad = _opt(args, "max_bad_fraction", 0.2)
-    if not 0 <= bad < 1:
-        raise InputError(f"expected a fraction in [0, 1), got {bad}", key="--max-bad-fraction")
-    if _opt(args, "smooth_s", 0.5) < 0:
-        raise InputError("expected a non-negative time in s", key="--smooth-s")
-    if _opt(args, "bootstrap", 200) < 0:
-        raise InputError("expected a non-negative number of replicates", key="--bootstrap")
     try:
         result = calibrate(args.log, system, fmt=_opt(args, "format", "auto"),
-                           robust=_opt(args, "robust", "huber"),
-                           smooth_s=_opt(args, "smooth_s", 0.5),
-                           n_boot=_opt(args, "bootstrap", 200), seed=_opt(args, "seed", 0),
-                           max_bad_fraction=bad, **steady)
+                           robust=_opt(args, "robust", "huber"), smooth_s=float(smooth),
+                           n_boot=int(n_boot), seed=int(seed), max_bad_fraction=float(bad),
+                           **steady)
     except CalibrationError as exc:
         print(f"formation-opt calibrate: no result: {exc}", file=sys.stderr)
         return 1
@@ -123,7 +163,8 @@ def _summary(result, out_path, rep_path, frame) -> str:
     return "\n".join(lines)
 
 
-def _vectors(text: str, key: str, width: int = 3) -> list[list[float]]:
+def _vectors(text: str, key: str, width: int = 3, bound: float | None = None,
+             unit: str = "") -> list[list[float]]:
     try:
         rows = [[float(x) for x in part.replace(",", " ").split()] for part in text.split(";")
                 if part.strip()]
@@ -132,44 +173,61 @@ def _vectors(text: str, key: str, width: int = 3) -> list[list[float]]:
     if not rows or any(len(r) != width for r in rows) or not np.all(np.isfinite(rows)):
         raise InputError(f"expected groups of {width} finite numbers separated by ';', got {text!r}",
                          key=key)
+    if bound is not None and np.max(np.abs(rows)) > bound:
+        raise InputError(f"expected values in [-{bound:g}, {bound:g}]{(' ' + unit) if unit else ''}, "
+                         f"got {text!r}", key=key)
     return rows
 
 
 def run_simulate_log(args: argparse.Namespace) -> int:
-    """Write a synthetic log; returns the exit status."""
+    """Write a synthetic log; returns the exit status.
+
+    Every number is checked first (finite, in range; the log at most
+    :data:`MAX_SIM_FRAMES` frames), then the output path (a writable file, not the system file).
+    """
+    tilt = _number(args, "tilt_deg", 12.0, 0, 90, hi_open=True, unit="deg")
+    noise = _number(args, "noise_m", 1e-3, 0, 1, unit="m")
+    rate = _number(args, "rate_hz", 100.0, 1, 10_000, unit="Hz")
+    hover = _number(args, "hover_s", 8.0, 3, None, unit="s (1 s ramp + settling + a steady window)")
+    outl = _number(args, "outliers", 0.0, 0, 0.5, hi_open=True)
+    seed = _number(args, "seed", 0, 0, None, integer=True)
+    ors = _opt(args, "orientations", None)
+    ors = default_orientations(tilt) if ors is None else _vectors(ors, "--orientations",
+                                                                  bound=360, unit="deg")
+    pos = _vectors(_opt(args, "position", "0,0,1"), "--position", bound=MAX_POSITION_M,
+                   unit="m")
+    if len(pos) != 1:
+        raise InputError(f"expected one position X,Y,Z, got {len(pos)}", key="--position")
+    pos = pos[0]
+    frames = int(round(hover * rate)) * len(ors)
+    if frames > MAX_SIM_FRAMES:
+        raise InputError(f"the log would hold {frames} frames ({len(ors)} hovers x {hover:g} s x "
+                         f"{rate:g} Hz; limit {MAX_SIM_FRAMES}): lower --hover-s or --rate-hz",
+                         key="--hover-s/--rate-hz")
     system = load_system(args.system, require_payload=True)
     if not system.payload.attachments_given:
         raise InputError("missing: simulate-log needs the true attachment vectors",
                          source=system.source, key="payload.attachments")
     if system.n < 3:
         raise InputError("simulate-log needs at least 3 drones", source=system.source, key="drones")
-    tilt = _opt(args, "tilt_deg", 12.0)
-    ors = _opt(args, "orientations", None)
-    ors = default_orientations(tilt) if ors is None else _vectors(ors, "--orientations")
-    pos = _vectors(_opt(args, "position", "0,0,1"), "--position")[0]
-    noise = _opt(args, "noise_m", 1e-3)
-    rate = _opt(args, "rate_hz", 100.0)
-    hover = _opt(args, "hover_s", 8.0)
-    outl = _opt(args, "outliers", 0.0)
-    checks = [(noise >= 0, "--noise-m", "a non-negative number"), (rate > 0, "--rate-hz", "> 0"),
-              (hover >= 3.0, "--hover-s", ">= 3 s (1 s ramp + settling + a steady window)"),
-              (0 <= outl < 0.5, "--outliers", "a fraction in [0, 0.5)")]
-    for ok, key, what in checks:
-        if not ok:
-            raise InputError(f"expected {what}", key=key)
-    output = Path(args.output)
-    if _same_file(output, args.system):
-        raise InputError("output would overwrite the system file", source=str(output), key="-o")
+    if _same_file(args.output, args.system):
+        raise InputError("output would overwrite the system file", source=str(args.output), key="-o")
+    output = check_output_path(args.output, "-o")
     try:
-        sim = simulate_log(system, orientations_deg=ors, position_m=pos, hover_s=hover,
-                           rate_hz=rate, noise_m=noise, outliers=outl, seed=_opt(args, "seed", 0))
+        sim = simulate_log(system, orientations_deg=ors, position_m=pos, hover_s=float(hover),
+                           rate_hz=float(rate), noise_m=float(noise), outliers=float(outl),
+                           seed=int(seed))
         pred = predicted_conditioning(system, ors, position_m=pos)
     except CalibrationError as exc:
         print(f"formation-opt simulate-log: no result: {exc}", file=sys.stderr)
         return 1
     df = log_to_frame(sim["t_s"], sim["positions_m"], sim["references_m"], system.names,
                       fmt=_opt(args, "format", "long"))
-    atomic_write_csv(output, df, float_format="%.6f")
+    try:
+        atomic_write_csv(output, df, float_format="%.6f")
+    except OSError as exc:
+        raise InputError(f"cannot write: {exc.strerror or exc}", source=str(output),
+                         key="-o") from None
     if not _opt(args, "quiet", False):
         print(f"simulate-log: wrote {output}: {len(df)} rows, {len(ors)} hovers x {hover:g} s at "
               f"{rate:g} Hz, noise {noise * 1e3:g} mm, outliers {100 * outl:g} %")

@@ -150,10 +150,6 @@ def _restricted_solve(M: np.ndarray, rhs: np.ndarray, P: np.ndarray) -> np.ndarr
     return P @ np.linalg.solve(P.T @ M @ P, P.T @ rhs)
 
 
-def _robust_scale(x: np.ndarray) -> float:
-    return float(1.4826 * np.median(np.abs(x))) or float(np.sqrt(np.mean(x ** 2))) or 1e-12
-
-
 def _weights(z: np.ndarray, c: float, robust: str) -> np.ndarray:
     """IRLS weights ``rho'(z) / z`` of scipy.optimize.least_squares' losses (z scaled by c)."""
     if robust == "huber":
@@ -165,7 +161,7 @@ def _weights(z: np.ndarray, c: float, robust: str) -> np.ndarray:
 
 def solve_attachments(geometry: Geometry, *, window_id: np.ndarray | None = None,
                       robust: str = "huber", rcond: float = 1e-2, min_tilt_deg: float = 2.0,
-                      n_boot: int = 200, seed: int = 0, gravity: float = 9.81,
+                      n_boot: int = 200, seed: int = 0, gravity: float | None = None,
                       max_iter: int = 50, correlation: float = 1.0) -> Estimate:
     """Estimate ``r_i`` from steady samples (eqs. 8.8-8.11).
 
@@ -187,7 +183,8 @@ def solve_attachments(geometry: Geometry, *, window_id: np.ndarray | None = None
     n_boot : int
         Bootstrap replicates over hover windows (0: none).
     seed : int
-    gravity : float
+    gravity : float, optional
+        m/s^2, for the mass estimate; default ``geometry.gravity_m_s2`` (the system's value).
     max_iter : int
         IRLS iterations.
     correlation : float
@@ -269,7 +266,8 @@ def solve_attachments(geometry: Geometry, *, window_id: np.ndarray | None = None
         boot = xb.std(axis=0, ddof=1).reshape(n, 3)
     ci = 1.96 * (se if boot is None else np.maximum(se, boot))
 
-    fz = geometry.forces_n[:, :, 2].sum(axis=1) / gravity
+    g = geometry.gravity_m_s2 if gravity is None else float(gravity)
+    fz = geometry.forces_n[:, :, 2].sum(axis=1) / g
     mass = float(np.average(fz, weights=w))
     if n_win >= 2:
         mw = np.bincount(wid, weights=fz) / counts

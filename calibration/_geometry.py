@@ -40,6 +40,8 @@ class Geometry:
         Attachment points ``p_i``, world frame.
     rotations : ndarray, shape (N, 3, 3)
         Attachment frame -> world.
+    gravity_m_s2 : float
+        The system's ``g`` (DESIGN.md §1), used for the mass estimate.
     """
 
     forces_n: np.ndarray
@@ -47,23 +49,31 @@ class Geometry:
     directions: np.ndarray
     points_m: np.ndarray
     rotations: np.ndarray
+    gravity_m_s2: float
 
 
 def cable_forces_from_log(system, positions_m: np.ndarray, references_m: np.ndarray) -> np.ndarray:
-    """Cable forces on the payload from eq. 8.2, ``f_i = -(L (q - q_ref))_i``.
+    """Cable forces on the payload from eq. 8.2, ``f_i = -(L (q - q_ref))_i``, for N samples.
+
+    This is :func:`formation_opt.forces_from_offsets` applied to every sample at once: the
+    same matrix ``L`` (:func:`formation_opt.stiffness_matrix`, the only implementation of
+    eq. 8.2's gain sums) in one (N, 3n) x (3n, 3n) product instead of N matrix-vector
+    products. The calibration computes forces nowhere else.
 
     Parameters
     ----------
     system : formation_opt.System
+        With a ``pd`` controller (for ``integral`` the offsets carry no force information).
     positions_m, references_m : ndarray, shape (N, n, 3)
 
     Returns
     -------
     ndarray, shape (N, n, 3)
     """
-    N, n, _ = positions_m.shape
+    q = np.asarray(positions_m, float)
+    N, n, _ = q.shape
     L = stiffness_matrix(system.controller)
-    qt = (positions_m - references_m).reshape(N, 3 * n)
+    qt = (q - np.asarray(references_m, float)).reshape(N, 3 * n)
     return -(qt @ L.T).reshape(N, n, 3)
 
 
@@ -172,7 +182,8 @@ def cable_geometry(system, positions_m: np.ndarray, references_m: np.ndarray) ->
     u = f / np.maximum(T, 1e-300)[:, :, None]
     p = positions_m - system.cable_lengths_m[None, :, None] * u
     R = payload_rotations(p)
-    return Geometry(forces_n=f, tensions_n=T, directions=u, points_m=p, rotations=R)
+    return Geometry(forces_n=f, tensions_n=T, directions=u, points_m=p, rotations=R,
+                    gravity_m_s2=float(system.gravity))
 
 
 def taut_mask(geometry: Geometry, payload_weight_n: float, fraction: float = 0.1) -> np.ndarray:

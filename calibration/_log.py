@@ -107,13 +107,15 @@ def read_log(path: str | Path, names: list[str] | tuple[str, ...], *, fmt: str =
     Raises
     ------
     InputError
-        Missing file, unreadable CSV, missing columns, unknown or missing drones, non-numeric
-        cells, too many NaN rows, duplicated or decreasing time stamps, too few samples.
+        Missing file, unreadable CSV, a ';'- or tab-separated header (only commas separate
+        columns), missing columns, unknown or missing drones, non-numeric cells, too many NaN
+        rows, duplicated or decreasing time stamps, too few samples.
     """
     src = str(path)
     p = Path(path)
     if not p.is_file():
         raise InputError("file not found" if not p.exists() else "not a file", source=src)
+    _check_delimiter(_first_line(p), src)
     try:
         df = pd.read_csv(p, skipinitialspace=True, dtype={"drone": str, "Drone": str, "DRONE": str},
                          low_memory=False)
@@ -128,11 +130,44 @@ def read_log(path: str | Path, names: list[str] | tuple[str, ...], *, fmt: str =
                           min_frames=min_frames)
 
 
+def _first_line(p: Path) -> str:
+    """The first non-blank line of a text file ('' when there is none or it is unreadable)."""
+    try:
+        with open(p, encoding="utf-8-sig", errors="replace", newline="") as fh:
+            for _ in range(100):
+                line = fh.readline(1 << 16)
+                if not line:
+                    return ""
+                if line.strip():
+                    return line.rstrip("\r\n")
+    except OSError:
+        return ""
+    return ""
+
+
+def _check_delimiter(header: str, source: str) -> None:
+    """Refuse a ';'- or tab-separated file with a clear message.
+
+    Only commas separate columns (DESIGN.md §3). A ';'-separated file usually comes from a
+    spreadsheet in a locale with decimal commas (``0,85``), where accepting ';' would still
+    misread the numbers, so such a file is refused rather than guessed at.
+    """
+    commas = header.count(",")
+    for sep, name in ((";", "';'"), ("\t", "tab")):
+        if header.count(sep) > commas:
+            raise InputError(
+                f"expected comma-separated values; the header looks {name}-separated "
+                f"({header[:60]!r}). Export the log as CSV with ',' between columns and '.' as "
+                "the decimal point", source=source, key="line 1")
+
+
 def log_from_frame(df: pd.DataFrame, names, *, source: str = "<frame>", fmt: str = "auto",
                    max_bad_fraction: float = 0.2, min_frames: int = 10) -> HoverLog:
     """Validate a log already in a :class:`pandas.DataFrame` (see :func:`read_log`)."""
     names = tuple(str(x) for x in names)
     raw_cols = [str(c) for c in df.columns]
+    if len(raw_cols) == 1:
+        _check_delimiter(raw_cols[0], source)
     df = df.copy(deep=False)
     df.columns = [c.strip() for c in raw_cols]
     lower = {c.lower(): c for c in df.columns}

@@ -231,3 +231,59 @@ def test_unsynchronised_drone_clocks(sys3):
     assert res.selection.kept > 0.8 * base.selection.kept
     assert res.user_frame["attachment_error_m"].max() < 2e-3
     np.testing.assert_allclose(res.selection.noise_m, 1e-3, rtol=0.25)  # repeated nearest picks
+
+
+def test_cable_forces_are_the_shared_eq_8_2(sys3):
+    """cable_forces_from_log is formation_opt.forces_from_offsets applied to every sample."""
+    from calibration import cable_forces_from_log
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=(7, 3, 3))
+    r = q + rng.normal(scale=0.05, size=q.shape)
+    f = cable_forces_from_log(sys3, q, r)
+    for k in range(len(q)):
+        np.testing.assert_allclose(f[k], forces_from_offsets(sys3.controller, q[k] - r[k]),
+                                   rtol=1e-13, atol=1e-15)
+
+
+def test_no_hard_coded_gravity_and_no_dead_helpers():
+    import re
+    from pathlib import Path
+
+    import calibration._estimate as est_mod
+    src = Path(est_mod.__file__).parent
+    for f in src.glob("*.py"):
+        assert not re.search(r"\b9\.8\d*\b", f.read_text()), f"hard-coded g in {f.name}"
+    assert not hasattr(est_mod, "_robust_scale")
+
+
+def test_system_gravity_used_throughout(sys3):
+    """A system with g = 3.71 m/s^2: the simulated log, the mass estimate and the
+    net-horizontal-force warning all use the system's g (never 9.81)."""
+    from types import SimpleNamespace
+
+    from calibration._calibrate import _warnings
+    from formation_opt import read_yaml
+    raw = read_yaml(DATA / "calib_system.yaml")
+    raw["gravity"] = 3.71
+    mars = system_from_dict(raw, "mars", require_payload=True)
+    q, r, wid = _exact(mars, [[0, 0, 0], [10, 0, 0], [0, 10, 0]], per=3)
+    geo = cable_geometry(mars, q, r)
+    assert geo.gravity_m_s2 == 3.71
+    est = solve_attachments(geo, window_id=wid, robust="none", n_boot=0)
+    assert est.mass_kg == pytest.approx(0.41, rel=1e-9)
+    assert solve_attachments(geo, window_id=wid, robust="none", n_boot=0,
+                             gravity=9.81).mass_kg == pytest.approx(0.41 * 3.71 / 9.81, rel=1e-9)
+    s = simulate_log(mars, rate_hz=50.0, seed=0)
+    df = log_to_frame(s["t_s"], s["positions_m"], s["references_m"], mars.names)
+    res = calibrate(log_from_frame(df, mars.names), mars, n_boot=0)
+    assert res.estimate.mass_kg == pytest.approx(0.41, rel=0.02)
+    assert not any("differs from the configured" in w for w in res.warnings)
+    # 0.1 N net horizontal force: > 5 % of m g on Mars (0.076 N), < 5 % with 9.81 (0.20 N)
+    fake = SimpleNamespace(observable=True, mass_kg=0.41, n_windows=5, downweighted=0,
+                           n_samples=100, residual_rms={"net_horizontal_force_n": 0.1})
+    sel = SimpleNamespace(period_s=0.01)
+    log = SimpleNamespace(aligned=False)
+    on_mars = _warnings(fake, sel, log, None, None, 0, False, gravity=3.71)
+    on_earth = _warnings(fake, sel, log, None, None, 0, False, gravity=9.81)
+    assert any("net horizontal" in w for w in on_mars)
+    assert not any("net horizontal" in w for w in on_earth)

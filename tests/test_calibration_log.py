@@ -178,3 +178,27 @@ def test_frame_input_not_csv():
     from calibration import log_from_frame
     with pytest.raises(InputError, match="missing column"):
         log_from_frame(df, NAMES)
+
+
+@pytest.mark.parametrize("kw,needle", [
+    ({"sep": ";"}, "';'-separated"),
+    ({"sep": ";", "decimal": ","}, "';'-separated"),       # spreadsheet export, decimal commas
+    ({"sep": "\t"}, "tab-separated"),
+])
+def test_semicolon_or_tab_delimited_log_refused_clearly(tmp_path, long_df, kw, needle):
+    p = tmp_path / "log.csv"
+    long_df.to_csv(p, index=False, **kw)
+    e = _err(p)
+    assert "expected comma-separated values" in str(e) and needle in str(e)
+    assert e.key == "line 1" and "missing column" not in str(e)
+    # the same table already in a DataFrame (read with the default ',' separator)
+    from calibration import log_from_frame
+    with pytest.raises(InputError, match="comma-separated"):
+        log_from_frame(pd.read_csv(p) if "decimal" not in kw else pd.read_csv(p, sep="\x01"),
+                       NAMES)
+
+
+def test_comma_log_with_semicolons_in_a_text_column_accepted(tmp_path, long_df):
+    df = long_df.assign(note="a;b")
+    log = read_log(_write(tmp_path, df), NAMES)
+    assert log.n_frames == len(long_df) // 3
