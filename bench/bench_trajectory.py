@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.waypoints} waypoints, {system.n} drones, {args.repeat} runs (median wall seconds; "
           f"cpu_total: CPU seconds of this process; load average {os.getloadavg()[0]:.2f}):")
     for k in keys:
-        print(f"  {k:13s} {med[k]:7.3f}")
+        print(f"  {k:15s} {med[k]:7.3f}")
     print(f"status {rep.status}: {rep.message}")
     print(f"pieces per drone {sorted(set(rep.n_pieces.values()))}, "
           f"intermediate solves {rep.continuation_solves}, stretched {len(rep.stretched_segments)}, "

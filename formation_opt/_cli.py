@@ -8,12 +8,13 @@ from pathlib import Path
 
 from ._config import load_system
 from ._errors import InputError
+from ._io import check_writable_dir
 from ._mission import solve_mission
 from ._output import terminal_summary, write_outputs
 from ._problem import SolverOptions
 from ._solver import FormationSolver
 from ._traj_options import parse_options as parse_trajectory_options
-from ._traj_output import write_trajectories
+from ._traj_output import stale_trajectory_outputs, write_trajectories
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 DEFAULT_MISSION = DATA_DIR / "point_mass_ch8.yaml"
@@ -35,6 +36,7 @@ def run_solve(args: argparse.Namespace) -> int:
     if args.audit < 0:
         raise InputError(f"expected --audit >= 0, got {args.audit}", key="--audit")
     system = load_system(path, require_mission=True)
+    outdir = check_writable_dir(args.outdir, "-o/--outdir")
     if not args.no_trajectory:
         parse_trajectory_options(system)  # a bad trajectory: section is refused before solving
     if args.refresh < 0:
@@ -46,19 +48,21 @@ def run_solve(args: argparse.Namespace) -> int:
     extra = {}
     traj_report = None
     if mission.success and not args.no_trajectory:
-        traj_report = _trajectories(system, mission, args.outdir, solver, not args.quiet)
+        traj_report = write_trajectories(system, mission, outdir, solver=solver,
+                                         progress=not args.quiet, plot=not args.no_plot)
         if traj_report is not None:
             extra["trajectory"] = traj_report.to_dict()
-    files = write_outputs(system, mission, args.outdir, plot=not args.no_plot, extra=extra)
+    files = write_outputs(system, mission, outdir, plot=not args.no_plot, extra=extra)
     if traj_report is not None:
         files += [Path(f) for f in traj_report.files]
+    _remove_stale(outdir, files)
     if not args.quiet:
         print(terminal_summary(system, mission))
         if traj_report is not None:
             print(f"trajectory: {traj_report.message}")
             for w in traj_report.warnings:
                 print(f"warning: {w}")
-        out = Path(args.outdir)
+        out = outdir
         rel = sorted({str(Path(f).resolve().relative_to(out.resolve())) for f in files})
         shown = ", ".join(rel[:10]) + (f", ... ({len(rel) - 10} more)" if len(rel) > 10 else "")
         print(f"wrote {len(rel)} files to {out}/: {shown}")
@@ -74,5 +78,11 @@ def run_solve(args: argparse.Namespace) -> int:
     return 0
 
 
-def _trajectories(system, mission, outdir, solver, progress):
-    return write_trajectories(system, mission, outdir, solver=solver, progress=progress)
+def _remove_stale(outdir: Path, written: list[Path]) -> None:
+    """Delete outputs of an earlier run that this run did not write (no stale plan survives)."""
+    keep = {Path(f).resolve() for f in written}
+    stale = [outdir / "formations.png"] + stale_trajectory_outputs(outdir)
+    for f in stale:
+        f = Path(f)
+        if f.is_file() and f.resolve() not in keep:
+            f.unlink()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -10,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ._config import System
+from ._config import System, _Ctx, _short
 from ._errors import InputError
 from ._polynomial import SHAPES
 
@@ -62,103 +61,175 @@ class TrajectoryOptions:
     distance_tol: float = 0.005
 
 
-def _num(raw: Any, key: str, src: str, *, lo: float = 0.0, strict: bool = True,
+MIN_RATE_HZ = 10.0         # below this the dense check would not be dense
+MAX_RATE_HZ = 1000.0
+MAX_HOLD_S = 600.0
+MAX_SAMPLE_ROWS = 2_000_000  # samples x drones: the size of trajectory.csv and of the dense check
+
+
+def _num(ctx: _Ctx, raw: Any, key: str, *, lo: float = 0.0, strict: bool = True,
          hi: float = math.inf) -> float:
-    if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not math.isfinite(raw):
-        raise InputError(f"expected a finite number, got {raw!r}", source=src, key=f"trajectory.{key}")
-    x = float(raw)
+    """A finite number in ``(lo, hi]`` (``[lo, hi]`` when not ``strict``) via ``_Ctx.number``."""
+    key = f"trajectory.{key}"
+    if isinstance(raw, int) and not isinstance(raw, bool) and abs(raw) > 1e300:
+        raise ctx.fail(key, "expected a finite number, got an integer too large to use")
+    x = ctx.number(raw, key, positive=strict and lo == 0.0, nonneg=not strict and lo == 0.0)
     if (strict and x <= lo) or (not strict and x < lo) or x > hi:
         rel = ">" if strict else ">="
         rng = f" and <= {hi:g}" if math.isfinite(hi) else ""
-        raise InputError(f"expected a number {rel} {lo:g}{rng}, got {raw!r}", source=src,
-                         key=f"trajectory.{key}")
+        raise ctx.fail(key, f"expected a number {rel} {lo:g}{rng}, got {x:g}")
     return x
 
 
-def _int(raw: Any, key: str, src: str, lo: int, hi: int) -> int:
+def _int(ctx: _Ctx, raw: Any, key: str, lo: int, hi: int) -> int:
     if isinstance(raw, bool) or not isinstance(raw, int) or not lo <= raw <= hi:
-        raise InputError(f"expected an integer from {lo} to {hi}, got {raw!r}", source=src,
-                         key=f"trajectory.{key}")
+        raise ctx.fail(f"trajectory.{key}", f"expected an integer from {lo} to {hi}, got "
+                                            f"{_short(raw)}")
     return int(raw)
+
+
+def grid_size(duration_s: float, rate_hz: float) -> int:
+    """Samples of the time grid from 0 to ``duration_s`` at ``rate_hz`` (both ends included).
+
+    Raises OverflowError for a non-finite or astronomically long product (check it first).
+    """
+    dt = 1.0 / rate_hz
+    k = int(math.floor(duration_s / dt + 1e-9))
+    return k + 1 + (1 if duration_s - dt * k > 1e-9 else 0)
+
+
+def check_sample_budget(source: str, duration_s: float, opts: TrajectoryOptions, n: int, *,
+                        planned_s: float | None = None, limits: str = "") -> int:
+    """Refuse a mission whose dense samples would exceed :data:`MAX_SAMPLE_ROWS`.
+
+    Parameters
+    ----------
+    source : str
+        The mission file (for the message).
+    duration_s : float
+        Mission duration (after stretching when known).
+    opts : TrajectoryOptions
+    n : int
+        Drones.
+    planned_s : float, optional
+        Duration from the waypoint times, when ``duration_s`` is the stretched one.
+    limits : str
+        The limits that stretched the mission (for the message).
+
+    Returns
+    -------
+    int
+        Sample rows (samples x drones).
+
+    Raises
+    ------
+    InputError
+        Key ``trajectory.rate_hz``, naming the duration and the highest rate within the cap.
+    """
+    est = duration_s * opts.rate_hz * n
+    if math.isfinite(est) and est < 1e15:
+        rows = grid_size(duration_s, opts.rate_hz) * n
+        if rows <= MAX_SAMPLE_ROWS:
+            return rows
+        what = f"{rows:,} sample rows"
+    else:
+        what = "over 10^15 sample rows"
+    dur = (f"the mission's {duration_s:.6g} s after stretching by {limits or 'the limits'} "
+           f"({planned_s:.6g} s from the waypoint times)" if planned_s is not None else
+           f"the mission's {duration_s:.6g} s")
+    best = math.floor((MAX_SAMPLE_ROWS // n - 2) / duration_s) if math.isfinite(duration_s) else 0
+    if best >= MIN_RATE_HZ:
+        hint = f"lower trajectory.rate_hz to at most {best:g} Hz"
+    else:
+        hint = (f"even the lowest rate ({MIN_RATE_HZ:g} Hz) is too many: split the mission into "
+                "shorter ones" + (" or relax the limits that stretch it" if planned_s is not None
+                                  else ""))
+    raise InputError(f"{opts.rate_hz:g} Hz for {n} drones over {dur} gives {what}, more than "
+                     f"the cap of {MAX_SAMPLE_ROWS:,} (trajectory.csv and the dense check); "
+                     f"{hint}", source=source, key="trajectory.rate_hz")
 
 
 def parse_options(system: System, raw: Mapping[str, Any] | None = None) -> TrajectoryOptions:
     """Validate the ``trajectory:`` section (``system.extra["trajectory"]`` unless ``raw``).
+
+    Also refuses, from the waypoint times, a mission whose dense samples would exceed
+    :data:`MAX_SAMPLE_ROWS` (stretching can only lengthen it; the exact count is checked again
+    after stretching, see :func:`check_sample_budget`).
 
     Raises
     ------
     InputError
         Naming the file and ``trajectory.<key>`` for an unknown key or a bad value.
     """
-    src = system.source
+    ctx = _Ctx(system.source)
     raw = system.extra.get("trajectory") if raw is None else raw
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, Mapping):
-        raise InputError(f"expected a mapping of trajectory options, got {type(raw).__name__}",
-                         source=src, key="trajectory")
-    for k in raw:
-        if k not in OPTION_KEYS:
-            hint = difflib.get_close_matches(str(k), OPTION_KEYS, n=1, cutoff=0.6)
-            extra = f"did you mean '{hint[0]}'?" if hint else f"allowed: {', '.join(OPTION_KEYS)}"
-            raise InputError(f"unknown key; {extra}", source=src, key=f"trajectory.{k}")
+    raw = ctx.mapping({} if raw is None else raw, "trajectory", OPTION_KEYS)
     n = system.n
     kw: dict[str, Any] = {}
     if "shape" in raw:
-        if raw["shape"] not in SHAPES:
-            raise InputError(f"expected one of {', '.join(SHAPES)}, got {raw['shape']!r}",
-                             source=src, key="trajectory.shape")
+        if not isinstance(raw["shape"], str) or raw["shape"] not in SHAPES:
+            raise ctx.fail("trajectory.shape",
+                           f"expected one of {', '.join(SHAPES)}, got {_short(raw['shape'])}")
         kw["shape"] = raw["shape"]
     if "rate_hz" in raw:
-        kw["rate_hz"] = _num(raw["rate_hz"], "rate_hz", src, hi=10000.0)
+        kw["rate_hz"] = _num(ctx, raw["rate_hz"], "rate_hz", lo=MIN_RATE_HZ, strict=False,
+                             hi=MAX_RATE_HZ)
     for k in ("max_speed", "max_accel"):
         if raw.get(k) is not None:
-            kw[k] = _num(raw[k], k, src)
+            kw[k] = _num(ctx, raw[k], k)
     thrust = system.max_thrusts_n
     if raw.get("max_thrust") is not None:
         v = raw["max_thrust"]
         if isinstance(v, list):
             if len(v) != n:
-                raise InputError(f"expected a number or {n} numbers (one per drone), got {len(v)}",
-                                 source=src, key="trajectory.max_thrust")
-            thrust = np.array([_num(x, f"max_thrust[{i}]", src) for i, x in enumerate(v)])
+                raise ctx.fail("trajectory.max_thrust",
+                               f"expected a number or {n} numbers (one per drone), got {len(v)}")
+            thrust = np.array([_num(ctx, x, f"max_thrust[{i}]") for i, x in enumerate(v)])
         else:
-            thrust = np.full(n, _num(v, "max_thrust", src))
+            thrust = np.full(n, _num(ctx, v, "max_thrust"))
         over = np.flatnonzero(thrust > system.max_thrusts_n * (1 + 1e-12))
         if over.size:
             i = int(over[0])
-            raise InputError(f"expected at most drones[{i}].max_thrust "
-                             f"({system.max_thrusts_n[i]:g} N) for {system.names[i]}, got "
-                             f"{thrust[i]:g}", source=src, key="trajectory.max_thrust")
+            raise ctx.fail("trajectory.max_thrust",
+                           f"expected at most drones[{i}].max_thrust ({system.max_thrusts_n[i]:g} N) "
+                           f"for {system.names[i]}, got {thrust[i]:g}")
     kw["max_thrust_n"] = thrust
     yaw = raw.get("yaw_deg", 0.0)
     if yaw == "payload":
         kw["yaw_rad"] = None
     elif isinstance(yaw, list):
         if len(yaw) != n:
-            raise InputError(f"expected a number, 'payload' or {n} numbers (one per drone), "
-                             f"got {len(yaw)}", source=src, key="trajectory.yaw_deg")
-        kw["yaw_rad"] = np.radians([_num(y, f"yaw_deg[{i}]", src, lo=-720, strict=False, hi=720)
+            raise ctx.fail("trajectory.yaw_deg", f"expected a number, 'payload' or {n} numbers "
+                                                 f"(one per drone), got {len(yaw)}")
+        kw["yaw_rad"] = np.radians([_num(ctx, y, f"yaw_deg[{i}]", lo=-720, strict=False, hi=720)
                                     for i, y in enumerate(yaw)])
     else:
         if isinstance(yaw, str):
-            raise InputError(f"expected degrees, a per-drone list or 'payload', got {yaw!r}",
-                             source=src, key="trajectory.yaw_deg")
-        kw["yaw_rad"] = np.full(n, math.radians(_num(yaw, "yaw_deg", src, lo=-720, strict=False,
+            try:
+                float(yaw)
+            except ValueError:
+                raise ctx.fail("trajectory.yaw_deg", "expected degrees, a per-drone list or "
+                                                     f"'payload', got {_short(yaw)}") from None
+        kw["yaw_rad"] = np.full(n, math.radians(_num(ctx, yaw, "yaw_deg", lo=-720, strict=False,
                                                      hi=720)))
     if "intermediate" in raw:
-        kw["intermediate"] = _int(raw["intermediate"], "intermediate", src, 0, 200)
+        kw["intermediate"] = _int(ctx, raw["intermediate"], "intermediate", 0, 200)
     if "crazyswarm" in raw:
         if not isinstance(raw["crazyswarm"], bool):
-            raise InputError(f"expected true or false, got {raw['crazyswarm']!r}", source=src,
-                             key="trajectory.crazyswarm")
+            raise ctx.fail("trajectory.crazyswarm",
+                           f"expected true or false, got {_short(raw['crazyswarm'])}")
         kw["crazyswarm"] = raw["crazyswarm"]
     pps = raw.get("pieces_per_segment", "auto")
     if pps != "auto":
-        kw["pieces_per_segment"] = _int(pps, "pieces_per_segment", src, 1, 64)
+        kw["pieces_per_segment"] = _int(ctx, pps, "pieces_per_segment", 1, 64)
     if "hold" in raw:
-        kw["hold_s"] = _num(raw["hold"], "hold", src, hi=3600.0)
+        kw["hold_s"] = _num(ctx, raw["hold"], "hold", hi=MAX_HOLD_S)
     for k in ("fit_tol", "cable_tol", "distance_tol"):
         if k in raw:
-            kw[k] = _num(raw[k], k, src, hi=1.0)
-    return TrajectoryOptions(**kw)
+            kw[k] = _num(ctx, raw[k], k, hi=1.0)
+    opts = TrajectoryOptions(**kw)
+    wps = system.waypoints
+    if wps:
+        check_sample_budget(system.source, wps[-1].t_s - wps[0].t_s if len(wps) > 1 else opts.hold_s,
+                            opts, n)
+    return opts

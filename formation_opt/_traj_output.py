@@ -14,15 +14,22 @@ sample (DESIGN.md §3):
   system has those constraints (within ``distance_tol``); ``formation`` (a continuation solve
   failed) and ``branch_switch`` (the optimal formation jumps).
 
-All files are written atomically; a failed mission writes none.
+The samples are processed in chunks of about :data:`CHUNK_ROWS` rows (samples x drones), and
+a mission of more than :data:`~formation_opt._traj_options.MAX_SAMPLE_ROWS` rows is refused
+before any work, so memory stays bounded.
+
+Only a trajectory that passed every check is written where it would be flown
+(``OUTDIR/trajectory.csv``, ``payload_trajectory.csv``, ``crazyswarm/<drone>.csv``); one with
+violations goes to ``OUTDIR/rejected/`` (same formats, for diagnosis), and flyable files of an
+earlier run are removed. All files are written atomically; a failed mission writes none.
 """
 
 from __future__ import annotations
 
 import copy
-import math
 import os
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -32,16 +39,24 @@ import pandas as pd
 
 from ._config import System
 from ._crazyswarm import piece_warnings, safe_name, write_crazyswarm
-from ._io import atomic_savefig, atomic_write_text
+from ._io import atomic_savefig, atomic_write
 from ._mission import MissionResult
+from ._model import attachment_points
 from ._polynomial import compose_law, law_derivatives, quats_to_matrices
 from ._solver import FormationSolver
-from ._trajectory import Trajectory, build_trajectory, parse_options
+from ._traj_options import check_sample_budget, grid_size, parse_options
+from ._trajectory import JUMP_TOL, Trajectory, build_trajectory
 
 TRAJ_COLUMNS = ["t", "drone", "x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "yaw"]
 PAYLOAD_COLUMNS = ["t", "x", "y", "z", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz",
                    "segment", "s"]
+CSV_FILES = ("trajectory.csv", "payload_trajectory.csv")
+FIGURE_FILES = ("trajectory_3d.png", "trajectory_time.png", "power.png")
+REJECTED_DIR = "rejected"
+FLOAT_FORMAT = "%.9g"
 MAX_VIOLATIONS = 500
+CHUNK_ROWS = 100_000       # sample rows (samples x drones) sampled and checked at a time
+PLOT_POINTS = 2000         # plotting resolution (the check uses every sample)
 QUASI_STATIC_ACCEL = 2.0   # m/s^2: above this (with no max_accel given) a warning is raised
 
 
@@ -52,17 +67,25 @@ class TrajectoryReport:
     Attributes
     ----------
     success : bool
-        References built and every dense sample passed every check.
+        References built and every dense sample passed every check: the files in OUTDIR can
+        be flown. When False no flyable file is left in OUTDIR (see ``files``).
     status : str
-        "verified", "violations" or "mission_failed".
+        "verified", "violations" (files under ``OUTDIR/rejected/``) or "mission_failed".
     message : str
     files : list of str
+        Every file written (under ``rejected/`` when the check failed).
+    removed_files : list of str
+        Trajectory files of an earlier run that were removed because they would no longer
+        match (flyable files after a failed check or mission, ``rejected/`` after a verified
+        run, Crazyswarm files of drones not written this time).
     stretched_segments : list of dict
         ``segment``, ``from_waypoint``, ``to_waypoint``, ``original_duration_s``,
         ``new_duration_s``, ``limit`` ("max_speed", "max_accel" or "max_thrust").
     violations : list of dict
         ``check``, ``drones`` (names), ``t`` (worst sample), ``t_start``, ``t_end``, ``value``,
-        ``limit``; consecutive violating samples are merged.
+        ``limit``; consecutive violating samples are merged; at most :data:`MAX_VIOLATIONS`.
+    n_violations : int
+        All violations found (``violations`` may hold fewer).
     min_distance_m : float
         Smallest predicted inter-drone distance (``min_distance_pair`` the drones).
     max_thrust_n, max_speed_mps, max_accel_mps2 : float
@@ -70,6 +93,8 @@ class TrajectoryReport:
     max_cable_error_m, max_fit_error_m : float
     n_pieces : dict
         Polynomial pieces per drone.
+    n_samples : int
+        Dense samples (times); trajectory.csv has ``n_samples x n`` rows.
     warnings : list of str
     duration_s : float
     waypoint_times_s : list of float
@@ -82,8 +107,10 @@ class TrajectoryReport:
     status: str
     message: str
     files: list[str] = field(default_factory=list)
+    removed_files: list[str] = field(default_factory=list)
     stretched_segments: list[dict] = field(default_factory=list)
     violations: list[dict] = field(default_factory=list)
+    n_violations: int = 0
     min_distance_m: float = float("nan")
     min_distance_pair: list[str] = field(default_factory=list)
     safe_distance_m: float = float("nan")
@@ -93,6 +120,7 @@ class TrajectoryReport:
     max_cable_error_m: float = float("nan")
     max_fit_error_m: float = float("nan")
     n_pieces: dict = field(default_factory=dict)
+    n_samples: int = 0
     warnings: list[str] = field(default_factory=list)
     duration_s: float = float("nan")
     waypoint_times_s: list[float] = field(default_factory=list)
@@ -109,16 +137,25 @@ class TrajectoryReport:
 
 
 # --------------------------------------------------------------------------- sampling
-def sample(traj: Trajectory, t) -> dict[str, np.ndarray]:
+def sample(traj: Trajectory, t, *, prev_quat: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Everything along the mission at mission times ``t``.
+
+    Parameters
+    ----------
+    traj : Trajectory
+    t : array_like, shape (N,)
+        Increasing mission times.
+    prev_quat : ndarray, shape (4,), optional
+        Payload quaternion of the sample just before ``t[0]`` (chunked sampling): the signs
+        continue from it. Without it the first quaternion has ``w >= 0``.
 
     Returns
     -------
     dict
         ``ref``, ``vel``, ``acc`` (N, n, 3) and ``yaw`` (N, n) from the polynomial pieces (what
         the files hold); ``q`` (N, n, 3) predicted drone positions; ``acc_q`` their
-        acceleration; ``mu`` (N, n, 3) thrust ``mu_i(s) + m_i acc_q``; payload ``pos``, ``quat``,
-        ``pvel``, ``omega``, ``seg``, ``s``.
+        acceleration; ``mu`` (N, n, 3) thrust ``mu_i(s) + m_i acc_q``; payload ``pos``, ``quat``
+        (one sign along the mission), ``pvel``, ``omega``, ``seg``, ``s``.
     """
     t = np.asarray(t, float)
     N, n = len(t), traj.system.n
@@ -147,7 +184,7 @@ def sample(traj: Trajectory, t) -> dict[str, np.ndarray]:
     if N > 1:                      # one quaternion sign along the whole mission
         flips = np.sum(quat[1:] * quat[:-1], axis=1) < 0
         quat[1:] *= np.cumprod(np.where(flips, -1.0, 1.0))[:, None]
-    if N and quat[0, 0] < 0:
+    if N and (quat[0, 0] < 0 if prev_quat is None else float(np.dot(quat[0], prev_quat)) < 0):
         quat *= -1.0
     acc_q = out["acc"] + off_acc
     out.update(q=out["ref"] + off, acc_q=acc_q,
@@ -159,11 +196,38 @@ def sample(traj: Trajectory, t) -> dict[str, np.ndarray]:
 def time_grid(traj: Trajectory) -> np.ndarray:
     """Sample times at ``rate_hz`` from the first to the last waypoint (both included)."""
     dt = 1.0 / traj.options.rate_hz
-    k = int(math.floor(traj.duration / dt + 1e-9))
-    t = traj.t0 + dt * np.arange(k + 1)
-    if traj.t0 + traj.duration - t[-1] > 1e-9:
-        t = np.append(t, traj.t0 + traj.duration)
+    N = grid_size(traj.duration, traj.options.rate_hz)
+    t = traj.t0 + dt * np.arange(N)
+    t[-1] = min(t[-1], traj.t0 + traj.duration)      # the last waypoint exactly
     return t
+
+
+def iter_samples(traj: Trajectory, t: np.ndarray) -> Iterator[tuple[slice, dict[str, np.ndarray]]]:
+    """:func:`sample` over ``t`` in chunks of about :data:`CHUNK_ROWS` rows.
+
+    Yields
+    ------
+    slice, dict
+        The chunk's indices into ``t`` and its samples (quaternion signs continuous across
+        chunks).
+    """
+    size = max(1, CHUNK_ROWS // traj.system.n)
+    prev = None
+    for a in range(0, len(t), size):
+        sl = slice(a, min(a + size, len(t)))
+        smp = sample(traj, t[sl], prev_quat=prev)
+        prev = smp["quat"][-1]
+        yield sl, smp
+
+
+def attachment_points_along(system: System, position_m: np.ndarray,
+                            rotation: np.ndarray) -> np.ndarray:
+    """:func:`formation_opt._model.attachment_points` at N poses at once, shape (N, n, 3).
+
+    ``p_i(k) = q_L(k) + R_L(k) r_i`` for ``position_m`` (N, 3) and ``rotation`` (N, 3, 3).
+    """
+    r = system.payload.attachments_m
+    return np.asarray(position_m, float)[:, None, :] + np.einsum("kab,ib->kia", rotation, r)
 
 
 # --------------------------------------------------------------------------- checking
@@ -180,149 +244,257 @@ def _tau_of_s(shape: str, s: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def check(traj: Trajectory, t: np.ndarray, smp: dict[str, np.ndarray]) -> tuple[list[dict], dict]:
-    """Dense check of the sampled references (see the module docstring).
+class DenseCheck:
+    """The dense check (module docstring), fed chunk by chunk in time order.
+
+    Violating samples are merged into runs across chunk boundaries; per checked series at most
+    :data:`MAX_VIOLATIONS` runs are kept (enough for the first ``MAX_VIOLATIONS`` overall),
+    so memory does not grow with the number of samples.
+    """
+
+    def __init__(self, traj: Trajectory):
+        self.traj = traj
+        self.names = traj.system.names
+        self._open: dict[tuple, dict] = {}       # series -> run still open at the chunk end
+        self._kept: list[tuple[int, dict]] = []
+        self._per_series: dict[tuple, int] = {}
+        self._order: dict[tuple, int] = {}
+        self.n_violations = 0
+        self.n_samples = 0
+        self._dmin, self._pair = np.inf, []
+        self._max = {"max_thrust_n": 0.0, "max_speed_mps": 0.0, "max_accel_mps2": 0.0,
+                     "max_cable_error_m": 0.0}
+
+    def _close(self, series: tuple, v: dict) -> None:
+        self.n_violations += 1
+        k = self._per_series.get(series, 0)
+        if k < MAX_VIOLATIONS:
+            self._per_series[series] = k + 1
+            self._kept.append((self._order[series], v))
+
+    def _flag(self, series: tuple, check_name: str, drones: list[int], t: np.ndarray,
+              excess: np.ndarray, value: np.ndarray, limit: float) -> None:
+        self._order.setdefault(series, len(self._order))
+        prev = self._open.pop(series, None)
+        runs = _runs(excess)
+        if prev is not None and not (runs and runs[0][0] == 0):
+            self._close(series, prev)                # ended with the previous chunk
+            prev = None
+        for a, b in runs:
+            w = a + int(np.argmax(np.abs(value[a:b] - limit)))
+            v = {"check": check_name, "drones": [self.names[i] for i in drones],
+                 "t": round(float(t[w]), 9), "t_start": round(float(t[a]), 9),
+                 "t_end": round(float(t[b - 1]), 9), "value": float(value[w]),
+                 "limit": float(limit)}
+            if a == 0 and prev is not None:          # continues the previous chunk's run
+                if abs(prev["value"] - limit) >= abs(v["value"] - limit):
+                    v["t"], v["value"] = prev["t"], prev["value"]
+                v["t_start"] = prev["t_start"]
+                prev = None
+            if b == len(t):
+                self._open[series] = v
+            else:
+                self._close(series, v)
+
+    def update(self, t: np.ndarray, smp: dict[str, np.ndarray]) -> None:
+        """Check one chunk (times ``t``, samples from :func:`sample`)."""
+        sysm, opts = self.traj.system, self.traj.options
+        n, names, flag = sysm.n, self.names, self._flag
+        self.n_samples += len(t)
+        R = quats_to_matrices(smp["quat"])
+        p_att = attachment_points_along(sysm, smp["pos"], R)
+        cerr = np.abs(np.linalg.norm(smp["q"] - p_att, axis=-1) - sysm.cable_lengths_m[None, :])
+        for i in range(n):
+            flag(("cable", i), "cable_length", [i], t, cerr[:, i] > opts.cable_tol, cerr[:, i],
+                 opts.cable_tol)
+        ds = sysm.constraints.safe_distance_m
+        for i in range(n):
+            for j in range(i + 1, n):
+                d = np.linalg.norm(smp["q"][:, i] - smp["q"][:, j], axis=-1)
+                if d.min() < self._dmin:
+                    self._dmin, self._pair = float(d.min()), [names[i], names[j]]
+                flag(("distance", i, j), "safe_distance", [i, j], t,
+                     d < ds[i, j] - opts.distance_tol, d, ds[i, j])
+        cons, z = sysm.constraints, smp["q"][..., 2]
+        for i in range(n):
+            if cons.min_altitude_m is not None:
+                flag(("min_altitude", i), "altitude", [i], t,
+                     z[:, i] < cons.min_altitude_m - opts.distance_tol, z[:, i], cons.min_altitude_m)
+            if cons.max_altitude_m is not None:
+                flag(("max_altitude", i), "altitude", [i], t,
+                     z[:, i] > cons.max_altitude_m + opts.distance_tol, z[:, i], cons.max_altitude_m)
+        if cons.equal_altitude:
+            spread = np.ptp(z, axis=1)
+            flag(("equal_altitude",), "equal_altitude", list(range(n)), t,
+                 spread > opts.distance_tol, spread, 0.0)
+        thrust = np.linalg.norm(smp["mu"], axis=-1)
+        for i in range(n):
+            lim = float(opts.max_thrust_n[i])
+            flag(("thrust", i), "thrust", [i], t, thrust[:, i] > lim * (1 + 1e-9), thrust[:, i], lim)
+        speed = np.linalg.norm(smp["vel"], axis=-1)
+        accel = np.linalg.norm(smp["acc"], axis=-1)
+        for name, val, lim in (("max_speed", speed, opts.max_speed),
+                               ("max_accel", accel, opts.max_accel)):
+            if lim is not None:
+                for i in range(n):
+                    flag((name, i), name, [i], t, val[:, i] > lim * (1 + 1e-6), val[:, i], lim)
+        for key, val in (("max_thrust_n", thrust), ("max_speed_mps", speed),
+                         ("max_accel_mps2", accel), ("max_cable_error_m", cerr)):
+            self._max[key] = max(self._max[key], float(val.max()))
+
+    def finish(self) -> tuple[list[dict], dict]:
+        """Close the open runs and add the continuation's findings.
+
+        Returns
+        -------
+        violations : list of dict
+            Sorted by start time; at most :data:`MAX_VIOLATIONS` (``n_violations`` counts all).
+        metrics : dict
+        """
+        for series, v in list(self._open.items()):
+            self._close(series, v)
+        self._open.clear()
+        traj, names = self.traj, self.names
+        shape = traj.options.shape
+        extra = []
+        for f in traj.segments:
+            for s in f.path.failed_s:
+                tt = f.t_start + f.T * _tau_of_s(shape, s)
+                extra.append({"check": "formation", "drones": list(names), "t": tt, "t_start": tt,
+                              "t_end": tt, "value": float("nan"), "limit": float("nan")})
+            for sw in f.path.switches:
+                ta, tb = (f.t_start + f.T * _tau_of_s(shape, x) for x in sw["s"])
+                extra.append({"check": "branch_switch", "drones": [names[i] for i in sw["drones"]],
+                              "t": 0.5 * (ta + tb), "t_start": ta, "t_end": tb,
+                              "value": sw["value"], "limit": JUMP_TOL})
+        self.n_violations += len(extra)
+        order = len(self._order)
+        kept = self._kept + [(order, v) for v in extra]
+        kept.sort(key=lambda kv: (kv[1]["t_start"], kv[1]["check"], kv[0]))
+        viol = [v for _, v in kept[:MAX_VIOLATIONS]]
+        ds = traj.system.constraints.safe_distance_m
+        metrics = {"min_distance_m": self._dmin, "min_distance_pair": self._pair,
+                   "safe_distance_m": float(ds[np.triu_indices(traj.system.n, 1)].min()),
+                   **self._max}
+        return viol, metrics
+
+
+def check(traj: Trajectory, t: np.ndarray) -> tuple[list[dict], dict]:
+    """Dense check at mission times ``t`` (chunked; see :class:`DenseCheck`).
 
     Returns
     -------
     violations : list of dict
     metrics : dict
     """
-    sysm, opts = traj.system, traj.options
-    n, names = sysm.n, sysm.names
-    viol: list[dict] = []
-
-    def flag(check_name: str, drones: list[int], excess: np.ndarray, value: np.ndarray,
-             limit: float) -> None:
-        for a, b in _runs(excess):
-            w = a + int(np.argmax(np.abs(value[a:b] - limit)))
-            viol.append({"check": check_name, "drones": [names[i] for i in drones],
-                         "t": round(float(t[w]), 9), "t_start": round(float(t[a]), 9),
-                         "t_end": round(float(t[b - 1]), 9),
-                         "value": float(value[w]), "limit": float(limit)})
-
-    R = quats_to_matrices(smp["quat"])
-    p_att = smp["pos"][:, None, :] + np.einsum("nij,kj->nki", R, sysm.payload.attachments_m)
-    clen = np.linalg.norm(smp["q"] - p_att, axis=-1)
-    cerr = np.abs(clen - sysm.cable_lengths_m[None, :])
-    for i in range(n):
-        flag("cable_length", [i], cerr[:, i] > opts.cable_tol, cerr[:, i], opts.cable_tol)
-    ds = sysm.constraints.safe_distance_m
-    dmin, pair = math.inf, []
-    for i in range(n):
-        for j in range(i + 1, n):
-            d = np.linalg.norm(smp["q"][:, i] - smp["q"][:, j], axis=-1)
-            if d.min() < dmin:
-                dmin, pair = float(d.min()), [names[i], names[j]]
-            flag("safe_distance", [i, j], d < ds[i, j] - opts.distance_tol, d, ds[i, j])
-    cons, z = sysm.constraints, smp["q"][..., 2]
-    for i in range(n):
-        if cons.min_altitude_m is not None:
-            flag("altitude", [i], z[:, i] < cons.min_altitude_m - opts.distance_tol, z[:, i],
-                 cons.min_altitude_m)
-        if cons.max_altitude_m is not None:
-            flag("altitude", [i], z[:, i] > cons.max_altitude_m + opts.distance_tol, z[:, i],
-                 cons.max_altitude_m)
-    if cons.equal_altitude:
-        spread = np.ptp(z, axis=1)
-        flag("equal_altitude", list(range(n)), spread > opts.distance_tol, spread, 0.0)
-    thrust = np.linalg.norm(smp["mu"], axis=-1)
-    for i in range(n):
-        lim = float(opts.max_thrust_n[i])
-        flag("thrust", [i], thrust[:, i] > lim * (1 + 1e-9), thrust[:, i], lim)
-    speed = np.linalg.norm(smp["vel"], axis=-1)
-    accel = np.linalg.norm(smp["acc"], axis=-1)
-    for name, val, lim in (("max_speed", speed, opts.max_speed), ("max_accel", accel, opts.max_accel)):
-        if lim is not None:
-            for i in range(n):
-                flag(name, [i], val[:, i] > lim * (1 + 1e-6), val[:, i], lim)
-    for f in traj.segments:
-        for s in f.path.failed_s:
-            tt = f.t_start + f.T * _tau_of_s(opts.shape, s)
-            viol.append({"check": "formation", "drones": list(names), "t": tt, "t_start": tt,
-                         "t_end": tt, "value": float("nan"), "limit": float("nan")})
-        for sw in f.path.switches:
-            ta, tb = (f.t_start + f.T * _tau_of_s(opts.shape, x) for x in sw["s"])
-            viol.append({"check": "branch_switch", "drones": [names[i] for i in sw["drones"]],
-                         "t": 0.5 * (ta + tb), "t_start": ta, "t_end": tb, "value": sw["value"],
-                         "limit": 0.25})
-    viol.sort(key=lambda v: (v["t_start"], v["check"]))
-    metrics = {"min_distance_m": dmin, "min_distance_pair": pair,
-               "safe_distance_m": float(ds[np.triu_indices(n, 1)].min()),
-               "max_thrust_n": float(thrust.max()), "max_speed_mps": float(speed.max()),
-               "max_accel_mps2": float(accel.max()), "max_cable_error_m": float(cerr.max()),
-               "thrust": thrust}
-    return viol, metrics
+    dc = DenseCheck(traj)
+    for sl, smp in iter_samples(traj, t):
+        dc.update(t[sl], smp)
+    return dc.finish()
 
 
 # --------------------------------------------------------------------------- files
-def _csv_text(df: pd.DataFrame, digits: int = 9) -> str:
-    """CSV text of a frame of float, integer and string columns (4x faster than to_csv)."""
-    cols, fmts = [], []
-    for name in df.columns:
-        v = df[name].to_numpy()
-        if v.dtype.kind == "f":
-            v = np.where(np.abs(v) < 1e-12, 0.0, v)
-            fmts.append(f"%.{digits}g")
-        else:
-            fmts.append("%d" if v.dtype.kind in "iu" else "%s")
-        cols.append(v.tolist())
-    fmt = ",".join(fmts)
-    body = "\n".join(fmt % row for row in zip(*cols))
-    return ",".join(df.columns) + "\n" + body + ("\n" if len(df) else "")
+def _clean(v: np.ndarray) -> np.ndarray:
+    return np.where(np.abs(v) < 1e-12, 0.0, v)
 
 
 def _trajectory_frame(traj: Trajectory, t: np.ndarray, smp: dict) -> pd.DataFrame:
     N, n = len(t), traj.system.n
     cols = {"t": np.repeat(t, n), "drone": np.tile(np.array(traj.system.names, dtype=object), N)}
-    for k, ax in enumerate("xyz"):
-        cols[ax] = smp["ref"][..., k].ravel()
-    for k, ax in enumerate("xyz"):
-        cols[f"v{ax}"] = smp["vel"][..., k].ravel()
-    for k, ax in enumerate("xyz"):
-        cols[f"a{ax}"] = smp["acc"][..., k].ravel()
-    cols["yaw"] = smp["yaw"].ravel()
+    for name, key in (("", "ref"), ("v", "vel"), ("a", "acc")):
+        for k, ax in enumerate("xyz"):
+            cols[f"{name}{ax}"] = _clean(smp[key][..., k].ravel())
+    cols["yaw"] = _clean(smp["yaw"].ravel())
     return pd.DataFrame(cols, columns=TRAJ_COLUMNS)
 
 
 def _payload_frame(t: np.ndarray, smp: dict) -> pd.DataFrame:
-    data = np.column_stack([t, smp["pos"], smp["quat"], smp["pvel"], smp["omega"]])
+    data = _clean(np.column_stack([t, smp["pos"], smp["quat"], smp["pvel"], smp["omega"]]))
     df = pd.DataFrame(data, columns=PAYLOAD_COLUMNS[:-2])
     df["segment"] = smp["seg"]
-    df["s"] = smp["s"]
+    df["s"] = _clean(smp["s"])
     return df
 
 
-def _figures(traj: Trajectory, t: np.ndarray, smp: dict, thrust: np.ndarray,
-             outdir: Path) -> list[Path]:
+def _write_csv(path: Path, frames: Iterable[pd.DataFrame]) -> Path:
+    """Atomically write frames (same columns) as one CSV, one frame in memory at a time."""
+    def write(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            for k, df in enumerate(frames):
+                df.to_csv(fh, header=k == 0, index=False, float_format=FLOAT_FORMAT,
+                          lineterminator="\n")
+    return atomic_write(path, write)
+
+
+def _flyable_files(folder: Path) -> list[Path]:
+    """trajectory.csv, payload_trajectory.csv and crazyswarm/*.csv that exist in ``folder``."""
+    out = [folder / f for f in CSV_FILES if (folder / f).is_file()]
+    cs = folder / "crazyswarm"
+    if cs.is_dir():
+        out += sorted(p for p in cs.glob("*.csv") if p.is_file())
+    return out
+
+
+def stale_trajectory_outputs(outdir: str | os.PathLike) -> list[Path]:
+    """Every trajectory output file that exists in ``outdir``; removes nothing.
+
+    That is ``trajectory.csv``, ``payload_trajectory.csv``, ``crazyswarm/*.csv``, the figures
+    (:data:`FIGURE_FILES`) and the same CSV files under ``rejected/``. Files only (the
+    ``crazyswarm/`` and ``rejected/`` folders are not listed). For a caller that builds no
+    trajectory (a failed mission) and must not leave an earlier run's files to be flown.
+    """
+    outdir = Path(outdir)
+    return (_flyable_files(outdir) + [outdir / f for f in FIGURE_FILES if (outdir / f).is_file()]
+            + _flyable_files(outdir / REJECTED_DIR))
+
+
+def _remove(paths: Iterable[Path]) -> list[str]:
+    removed = []
+    for p in paths:
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            continue
+        removed.append(str(p))
+    return removed
+
+
+def _prune_dirs(outdir: Path) -> None:
+    """Remove the folders this module creates when they are left empty."""
+    for d in (outdir / REJECTED_DIR / "crazyswarm", outdir / REJECTED_DIR, outdir / "crazyswarm"):
+        try:
+            d.rmdir()
+        except OSError:           # missing or not empty
+            pass
+
+
+def _figures(traj: Trajectory, pl: dict[str, np.ndarray], outdir: Path) -> list[Path]:
     from matplotlib.figure import Figure
 
     sysm = traj.system
     names = sysm.names
-    step = max(1, len(t) // 2000)          # plotting resolution, not the check's
-    t, thrust = t[::step], thrust[::step]
-    smp = {k: smp[k][::step] for k in ("pos", "ref", "q", "vel")}
+    t, thrust = pl["t"], pl["thrust"]
     colors = [f"C{i % 10}" for i in range(sysm.n)]
     wt = traj.waypoint_times
     files = []
 
     fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
-    ax.plot(*smp["pos"].T, color="k", lw=2, label="payload")
+    ax.plot(*pl["pos"].T, color="k", lw=2, label="payload")
     for i, name in enumerate(names):
-        ax.plot(*smp["ref"][:, i].T, color=colors[i], lw=1.2, label=f"{name} reference")
-        ax.plot(*smp["q"][:, i].T, color=colors[i], lw=0.8, ls="--")
+        ax.plot(*pl["ref"][:, i].T, color=colors[i], lw=1.2, label=f"{name} reference")
+        ax.plot(*pl["q"][:, i].T, color=colors[i], lw=0.8, ls="--")
     forms = [traj.segments[0].path.formations[0]] + [f.path.formations[-1] for f in traj.segments]
     cables = []                                   # one NaN-separated line: fast to draw
     for form in forms:
-        p = form.position_m + sysm.payload.attachments_m @ form.rotation.T
+        p = attachment_points(sysm, form.position_m, form.rotation)
         for i in range(sysm.n):
             cables += [p[i], form.positions_m[i], np.full(3, np.nan)]
     ax.plot(*np.array(cables).T, color="0.6", lw=0.6)
     ax.scatter(*np.concatenate([f.references_m for f in forms]).T, c=colors * len(forms), s=12)
     ax.scatter(*np.concatenate([f.positions_m for f in forms]).T, c=colors * len(forms), s=14,
                marker="x")
-    allp = np.concatenate([smp["pos"], smp["ref"].reshape(-1, 3)])
+    allp = np.concatenate([pl["pos"], pl["ref"].reshape(-1, 3)])
     ax.set_box_aspect(np.maximum(np.ptp(allp, axis=0), 0.2))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
@@ -336,8 +508,8 @@ def _figures(traj: Trajectory, t: np.ndarray, smp: dict, thrust: np.ndarray,
     axs = fig.subplots(2, 3, sharex=True)
     for k, ax_name in enumerate("xyz"):
         for i, name in enumerate(names):
-            axs[0, k].plot(t, smp["ref"][:, i, k], color=colors[i], label=name)
-            axs[1, k].plot(t, smp["vel"][:, i, k], color=colors[i])
+            axs[0, k].plot(t, pl["ref"][:, i, k], color=colors[i], label=name)
+            axs[1, k].plot(t, pl["vel"][:, i, k], color=colors[i])
         axs[0, k].set_ylabel(f"{ax_name} reference [m]")
         axs[1, k].set_ylabel(f"v{ax_name} [m/s]")
         axs[1, k].set_xlabel("t [s]")
@@ -370,8 +542,8 @@ def _figures(traj: Trajectory, t: np.ndarray, smp: dict, thrust: np.ndarray,
 
 # --------------------------------------------------------------------------- entry point
 def write_trajectories(system: System, mission: MissionResult, outdir: str | os.PathLike, *,
-                       solver: FormationSolver | None = None,
-                       progress: bool = False) -> TrajectoryReport:
+                       solver: FormationSolver | None = None, progress: bool = False,
+                       plot: bool = True) -> TrajectoryReport:
     """Build, check and write the reference trajectories of a solved mission.
 
     Parameters
@@ -381,12 +553,18 @@ def write_trajectories(system: System, mission: MissionResult, outdir: str | os.
     mission : MissionResult
         From :func:`~formation_opt.solve_mission`; one waypoint gives a hold trajectory.
     outdir : path-like
-        Receives trajectory.csv, payload_trajectory.csv, crazyswarm/<drone>.csv,
-        trajectory_3d.png, trajectory_time.png and power.png.
+        Receives trajectory.csv, payload_trajectory.csv and crazyswarm/<drone>.csv when every
+        sample passed the dense check, else the same files under ``outdir/rejected/`` (flyable
+        files of an earlier run are then removed from ``outdir``); and trajectory_3d.png,
+        trajectory_time.png and power.png in both cases (unless ``plot`` is False). A verified
+        run removes ``rejected/`` and Crazyswarm files it did not write. A failed mission
+        writes nothing and removes the flyable files of an earlier run.
     solver : FormationSolver, optional
         Reused for the intermediate formations (built when None).
     progress : bool
         Progress bar for the continuation.
+    plot : bool
+        Write the figures (the CLI's ``--no-plot`` turns them off).
 
     Returns
     -------
@@ -395,56 +573,104 @@ def write_trajectories(system: System, mission: MissionResult, outdir: str | os.
     Raises
     ------
     InputError
-        A bad ``trajectory:`` option (names the file and ``trajectory.<key>``).
+        A bad ``trajectory:`` option (names the file and ``trajectory.<key>``), or more than
+        :data:`~formation_opt._traj_options.MAX_SAMPLE_ROWS` dense sample rows (key
+        ``trajectory.rate_hz``), refused before anything is built or written (for a mission
+        lengthened by stretching: once the stretching is known, before sampling).
     """
     opts = parse_options(system)
     outdir = Path(outdir)
     if not mission.success:
-        return TrajectoryReport(False, "mission_failed",
-                                f"no trajectory: the mission failed ({mission.message})",
+        removed = _remove(_flyable_files(outdir))
+        _prune_dirs(outdir)
+        msg = f"no trajectory: the mission failed ({mission.message})"
+        if removed:
+            msg += f"; removed {len(removed)} flyable trajectory files of an earlier run"
+        return TrajectoryReport(False, "mission_failed", msg, removed_files=removed,
                                 shape=opts.shape, rate_hz=opts.rate_hz)
+    n = system.n
+    times = np.asarray(mission.times_s, float)
+    planned = float(times[-1] - times[0]) if len(times) > 1 else opts.hold_s
+    check_sample_budget(system.source, planned, opts, n)
     solver = solver if solver is not None else FormationSolver(system)
-    traj = build_trajectory(system, mission, solver, opts, progress=progress)
+    traj = build_trajectory(system, mission, solver, opts, progress=progress)  # checks it again
+
+    # dense check, chunk by chunk; the plotted subset is kept
     t0 = time.perf_counter()
     t = time_grid(traj)
-    smp = sample(traj, t)
-    viol, met = check(traj, t, smp)
+    dc = DenseCheck(traj)
+    step = max(1, len(t) // PLOT_POINTS)
+    plot_parts: list[dict[str, np.ndarray]] = []
+    whole = None                                     # the samples, when they are one chunk
+    for sl, smp in iter_samples(traj, t):
+        dc.update(t[sl], smp)
+        if plot:
+            idx = np.arange((-sl.start) % step, sl.stop - sl.start, step)
+            part = {k: smp[k][idx] for k in ("pos", "ref", "q", "vel")}
+            part.update(t=t[sl][idx], thrust=np.linalg.norm(smp["mu"][idx], axis=-1))
+            plot_parts.append(part)
+        whole = smp if sl.stop - sl.start == len(t) else None
+    viol, met = dc.finish()
+    total = dc.n_violations
     t1 = time.perf_counter()
+
+    def samples() -> Iterable[tuple[np.ndarray, dict]]:
+        if whole is not None:                        # one chunk: reuse it
+            return [(t, whole)]
+        return ((t[sl], smp) for sl, smp in iter_samples(traj, t))
+
     n_pieces = {name: p.n_pieces for name, p in zip(system.names, traj.drones)}
     warnings = list(traj.warnings) + piece_warnings(system.names, list(n_pieces.values()))
     if opts.max_accel is None and met["max_accel_mps2"] > QUASI_STATIC_ACCEL:
         warnings.append(f"references accelerate up to {met['max_accel_mps2']:.2g} m/s^2: the "
                         "formations are quasi-static (the payload swings under fast motion); "
                         "consider trajectory.max_accel")
-    files = [atomic_write_text(outdir / "trajectory.csv", _csv_text(_trajectory_frame(traj, t, smp))),
-             atomic_write_text(outdir / "payload_trajectory.csv", _csv_text(_payload_frame(t, smp)))]
+    if total > MAX_VIOLATIONS:
+        warnings.append(f"{total} violations; the first {MAX_VIOLATIONS} are listed")
+    ok = total == 0
+
+    # files: flyable only when verified
+    removed = [] if ok else _remove(_flyable_files(outdir))
+    dest = outdir if ok else outdir / REJECTED_DIR
+    files = [_write_csv(dest / "trajectory.csv",
+                        (_trajectory_frame(traj, tc, smp) for tc, smp in samples())),
+             _write_csv(dest / "payload_trajectory.csv",
+                        (_payload_frame(tc, smp) for tc, smp in samples()))]
     if opts.crazyswarm:
         used: set[str] = set()
         for i, (name, p) in enumerate(zip(system.names, traj.drones)):
             fname = safe_name(name)
             fname = fname if fname not in used else f"{fname}_{i + 1}"
             used.add(fname)
-            files.append(write_crazyswarm(outdir / "crazyswarm" / f"{fname}.csv", p))
+            files.append(write_crazyswarm(dest / "crazyswarm" / f"{fname}.csv", p))
+    written = {f.resolve() for f in files}
+    stale = [p for p in _flyable_files(dest) if p.resolve() not in written]
+    if ok:
+        stale += _flyable_files(outdir / REJECTED_DIR)
+    removed += _remove(stale)
+    _prune_dirs(outdir)
     t_fig = time.perf_counter()
-    files += _figures(traj, t, smp, met.pop("thrust"), outdir)
+    if plot:
+        pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
+        files += _figures(traj, pl, outdir)
     t2 = time.perf_counter()
+
     n_solves = sum(f.path.solves for f in traj.segments)
-    kept = len(viol)
-    if kept > MAX_VIOLATIONS:
-        warnings.append(f"{kept} violations; the first {MAX_VIOLATIONS} are listed")
-        viol = viol[:MAX_VIOLATIONS]
-    ok = kept == 0
     checks = sorted({v["check"] for v in viol})
     msg = ((f"one waypoint: a {traj.duration:.3g} s hold at the formation; " if traj.hold else
             f"{len(traj.segments)} segments, {traj.duration:.3g} s, "
             f"{n_solves} intermediate formations; ") +
-           ("verified at every sample" if ok else f"{kept} violations ({', '.join(checks)})") +
+           ("verified at every sample" if ok else f"{total} violations ({', '.join(checks)})") +
            (f"; {len(traj.stretched)} segments stretched" if traj.stretched else ""))
+    if not ok:
+        msg += (f"; NOT FLYABLE: the trajectory files were written to {dest}/ for diagnosis "
+                f"only, no trajectory.csv or crazyswarm/ files are left in {outdir}/")
     return TrajectoryReport(
         success=ok, status="verified" if ok else "violations", message=msg,
-        files=[str(f) for f in files], stretched_segments=traj.stretched, violations=viol,
+        files=[str(f) for f in files], removed_files=removed,
+        stretched_segments=traj.stretched, violations=viol, n_violations=total,
         max_fit_error_m=float(max(f.fit_error for f in traj.segments)), n_pieces=n_pieces,
-        warnings=warnings, duration_s=traj.duration,
+        n_samples=len(t), warnings=warnings, duration_s=traj.duration,
         waypoint_times_s=[float(x) for x in traj.waypoint_times], continuation_solves=n_solves,
         shape=opts.shape, rate_hz=opts.rate_hz,
         timings_s={**traj.timings, "checking": t1 - t0, "writing": t2 - t1,

@@ -26,6 +26,7 @@ import numpy as np
 
 from ._config import System
 from ._mission import MissionResult
+from ._model import attachment_points
 from ._polynomial import (
     PiecewisePoly,
     PosePath,
@@ -37,7 +38,7 @@ from ._polynomial import (
     spline_in_s,
 )
 from ._solver import FormationResult, FormationSolver
-from ._traj_options import TrajectoryOptions, parse_options  # noqa: F401  (re-exported)
+from ._traj_options import TrajectoryOptions, check_sample_budget
 
 JUMP_TOL = 0.25          # largest change of a cable's unit vector between continuation samples
 REFINE_DEPTH = 3         # bisection levels tried on a jump before calling it a branch switch
@@ -74,7 +75,7 @@ class SegmentPath:
 
 
 def _cable_dirs(system: System, f: FormationResult) -> np.ndarray:
-    p = f.position_m[None, :] + system.payload.attachments_m @ f.rotation.T
+    p = attachment_points(system, f.position_m, f.rotation)
     return (f.positions_m - p) / system.cable_lengths_m[:, None]
 
 
@@ -370,6 +371,9 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
     ------
     ValueError
         When a waypoint formation failed (the caller reports it instead of building).
+    InputError
+        When stretching makes the mission longer than the dense-sample cap allows
+        (:func:`~formation_opt._traj_options.check_sample_budget`, key ``trajectory.rate_hz``).
     """
     if not mission.success:
         raise ValueError("the mission has failed waypoints")
@@ -408,6 +412,10 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
                                   "original_duration_s": float(T0), "new_duration_s": float(T),
                                   "limit": limit})
         fits.append(fit)
+    if stretched:                    # refuse before sampling a mission stretched past the cap
+        check_sample_budget(system.source, sum(f.T for f in fits), opts, system.n,
+                            planned_s=float(sum(durations)),
+                            limits=", ".join(sorted({s["limit"] for s in stretched})))
     for k in range(1, len(fits)):    # start times after stretching
         fits[k].t_start = fits[k - 1].t_start + fits[k - 1].T
     per_drone = [f.piecewise() for f in fits]

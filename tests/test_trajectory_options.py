@@ -11,8 +11,8 @@ import pytest
 
 import formation_opt as fo
 from conftest import DATA
+from formation_opt._traj_options import parse_options
 from formation_opt._traj_output import write_trajectories
-from formation_opt._trajectory import parse_options
 
 PLATE = fo.read_yaml(DATA / "rigid_plate_4.yaml")
 
@@ -72,6 +72,24 @@ def test_all_keys_accepted():
     ({"pieces_per_segment": 0}, "trajectory.pieces_per_segment"),
     ({"hold": 0}, "trajectory.hold"),
     ({"cable_tol": float("nan")}, "trajectory.cable_tol"),
+    ({"rate_hz": 10**400}, "trajectory.rate_hz"),
+    ({"rate_hz": 5}, "trajectory.rate_hz"),
+    ({"rate_hz": 1001}, "trajectory.rate_hz"),
+    ({"rate_hz": float("inf")}, "trajectory.rate_hz"),
+    ({"max_speed": 10**400}, "trajectory.max_speed"),
+    ({"max_accel": -10**400}, "trajectory.max_accel"),
+    ({"max_thrust": 10**400}, "trajectory.max_thrust"),
+    ({"max_thrust": [10, 10, 10**400, 10]}, "trajectory.max_thrust[2]"),
+    ({"yaw_deg": 10**400}, "trajectory.yaw_deg"),
+    ({"yaw_deg": [0, 0, 0, 10**5000]}, "trajectory.yaw_deg[3]"),
+    ({"yaw_deg": 721}, "trajectory.yaw_deg"),
+    ({"intermediate": 10**400}, "trajectory.intermediate"),
+    ({"pieces_per_segment": 10**400}, "trajectory.pieces_per_segment"),
+    ({"hold": 10**400}, "trajectory.hold"),
+    ({"hold": 601}, "trajectory.hold"),
+    ({"fit_tol": 10**400}, "trajectory.fit_tol"),
+    ({"distance_tol": float("-inf")}, "trajectory.distance_tol"),
+    ({"shape": ["min_snap"]}, "trajectory.shape"),
     ([1, 2], "trajectory"),
 ])
 def test_bad_options_raise_input_error(section, key, tmp_path):
@@ -85,6 +103,15 @@ def test_bad_options_raise_input_error(section, key, tmp_path):
     with pytest.raises(fo.InputError):
         write_trajectories(system, mission, tmp_path)
     assert not any(tmp_path.iterdir())
+
+
+def test_huge_integer_in_the_yaml_file(tmp_path):
+    text = (DATA / "rigid_plate_4.yaml").read_text() + f"trajectory: {{rate_hz: {10**400}}}\n"
+    (tmp_path / "m.yaml").write_text(text)
+    with pytest.raises(fo.InputError) as exc:
+        parse_options(fo.load_system(tmp_path / "m.yaml"))
+    assert exc.value.key == "trajectory.rate_hz" and "finite" in exc.value.message
+    assert len(str(exc.value)) < 200
 
 
 def test_yaml_file_section(tmp_path):
@@ -149,7 +176,11 @@ def test_no_continuation_is_flagged(tmp_path):
     for v in cable:
         assert v["t_start"] <= v["t"] <= v["t_end"] and v["value"] > 0.002
         assert len(v["drones"]) == 1 and v["drones"][0] in ("cf1", "cf2", "cf3", "cf4")
-    assert (tmp_path / "trajectory.csv").is_file()    # written anyway, with the report saying so
+    # not where it would be flown: under rejected/ (same formats), figures kept
+    assert not (tmp_path / "trajectory.csv").exists() and not (tmp_path / "crazyswarm").exists()
+    assert (tmp_path / "rejected" / "trajectory.csv").is_file()
+    assert (tmp_path / "rejected" / "crazyswarm" / "cf1.csv").is_file()
+    assert (tmp_path / "power.png").is_file() and "rejected" in rep.message
 
 
 def test_failed_mission_writes_nothing(tmp_path):

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 import formation_opt as fo
-
 from conftest import DATA
 
 PLATE = fo.load_system(DATA / "rigid_plate_4.yaml")
