@@ -21,7 +21,7 @@ OPTION_KEYS = ("shape", "rate_hz", "max_speed", "max_accel", "max_thrust", "yaw_
 # --------------------------------------------------------------------------- options
 @dataclass(frozen=True, eq=False)
 class TrajectoryOptions:
-    """The mission file's ``trajectory:`` section (docs/trajectory.md).
+    """The mission file's ``trajectory:`` section (README.md, "Flying it").
 
     Attributes
     ----------

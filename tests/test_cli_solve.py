@@ -77,3 +77,27 @@ def test_console_script_entry_and_version():
     r = subprocess.run([sys.executable, str(ROOT / "cli.py"), "solve", "/nonexistent.yaml"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr and "file not found" in r.stderr
+
+
+def test_unwritable_outdir_exit_2_before_solving(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    r = subprocess.run([sys.executable, str(ROOT / "cli.py"), "solve", "-o", str(blocker / "sub"),
+                        "--quiet"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and "-o/--outdir" in r.stderr
+
+
+def test_failed_rerun_leaves_no_stale_plan(tmp_path):
+    out = tmp_path / "out"
+    assert cli.main(["solve", str(DATA / "rigid_plate_4.yaml"), "-o", str(out), "--quiet"]) == 0
+    assert (out / "trajectory.csv").exists() and any((out / "crazyswarm").glob("*.csv"))
+    d = yaml.safe_load(open(DATA / "rigid_plate_4.yaml"))
+    d["payload"]["mass"] = 40.0
+    f = tmp_path / "heavy.yaml"
+    f.write_text(yaml.safe_dump(d))
+    assert cli.main(["solve", str(f), "-o", str(out), "--quiet", "--no-plot"]) == 1
+    assert not (out / "trajectory.csv").exists()
+    assert not list((out / "crazyswarm").glob("*.csv"))
+    assert not (out / "formations.png").exists()
+    assert json.loads((out / "summary.json").read_text())["success"] is False

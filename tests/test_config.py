@@ -106,3 +106,30 @@ def test_rotations_roundtrip():
         np.testing.assert_allclose(fo.quat_to_matrix(fo.matrix_to_quat(R)), R, atol=1e-12)
     # R = Rz(yaw) Ry(pitch) Rx(roll): a pure yaw of 90 deg maps x to y
     np.testing.assert_allclose(fo.rpy_to_matrix([0, 0, 90]) @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+
+
+def test_rotation_convention_against_scipy():
+    from scipy.spatial.transform import Rotation
+
+    roll, pitch, yaw = 30.0, 20.0, 10.0
+    ref = Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True)  # intrinsic: Rz Ry Rx
+    R = fo.rpy_to_matrix([roll, pitch, yaw])
+    np.testing.assert_allclose(R, ref.as_matrix(), atol=1e-12)
+    x, y, z, w = ref.as_quat()
+    np.testing.assert_allclose(fo.matrix_to_quat(R), [w, x, y, z], atol=1e-12)
+    np.testing.assert_allclose(fo.quat_to_matrix([w, x, y, z]), R, atol=1e-12)
+    # overflow-safe normalisation: a 90 degree roll written with huge components
+    np.testing.assert_allclose(fo.matrix_to_rpy(fo.quat_to_matrix([1e308, 1e308, 0, 0])),
+                               [90, 0, 0], atol=1e-9)
+
+
+def test_numbers_yaml_reads_as_text_and_duplicate_keys(tmp_path):
+    def mod(d):
+        d["payload"]["mass"] = "41e-2"  # YAML 1.1 reads 41e-2 (no dot) as a string
+    assert load(mod).payload.mass_kg == pytest.approx(0.41)
+    with pytest.raises(InputError, match="finite"):
+        load(lambda d: d["drones"][0].__setitem__("mass", 10 ** 400))
+    f = tmp_path / "dup.yaml"
+    f.write_text("gravity: 9.81\ngravity: 9.8\ndrones: []\n")
+    with pytest.raises(InputError, match="appears twice"):
+        fo.load_system(f)

@@ -204,3 +204,31 @@ def test_status_maps_are_explicit():
     assert map_status(IPOPT_STATUS, "Infeasible_Problem_Detected", "IPOPT") is Status.INFEASIBLE
     with pytest.raises(fo.SolverError):
         map_status(IPOPT_STATUS, "Something_New", "IPOPT")
+
+
+def test_warm_start_moves_with_the_payload():
+    # a pure translation of the payload: the next formation is the same one, translated
+    d = yaml.safe_load(open(DATA / "point_mass_ch8.yaml"))
+    d["mission"]["waypoints"] = [{"t": 0.0, "position": [0, 0, 0.6]},
+                                 {"t": 4.0, "position": [1, 0, 0.6]}]
+    s = fo.system_from_dict(d, "translate.yaml")
+    m = fo.solve_mission(s)
+    a, b = m.formations
+    assert b.success and b.origin == "warm"
+    np.testing.assert_allclose(b.positions_m - a.positions_m, [[1, 0, 0]] * 3, atol=1e-5)
+
+
+def test_two_drones_pose_condition():
+    d = {"drones": [{"name": "a", "mass": 0.6, "cable_length": 1.0, "max_thrust": 12},
+                    {"name": "b", "mass": 0.6, "cable_length": 1.0, "max_thrust": 12}],
+         "payload": {"mass": 0.4, "attachments": [[0.3, 0, 0.02], [-0.3, 0, 0.02]]},
+         "constraints": {"safe_distance": 0.8, "equal_altitude": True},
+         "controller": {"model": "integral"}}
+    s = fo.system_from_dict(d, "two.yaml")
+    solver = fo.FormationSolver(s, fo.SolverOptions(starts=6))
+    assert solver.problem.moment_basis.shape == (2, 3)  # the third component is pose-only
+    ok = solver.solve([0, 0, 1], fo.rpy_to_matrix([0, 0, 30]))  # yaw keeps the COM in the plane
+    assert ok.success, ok.message
+    bad = solver.solve([0, 0, 1], fo.rpy_to_matrix([10, 0, 0]))  # roll swings the COM out of it
+    assert bad.status is Status.INFEASIBLE and bad.origin == "precheck"
+    assert "moment balance" in bad.message
