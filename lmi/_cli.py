@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from formation_opt import InputError, load_system
-from formation_opt._io import atomic_write_json, atomic_write_text
+from formation_opt._io import atomic_write_json, atomic_write_text, check_writable_dir
 
 
 def _check_number(value, key: str, *, positive: bool = False) -> float | None:
@@ -56,6 +56,11 @@ def run_certify(args) -> int:
     user_Q = _load_matrix(getattr(args, "verify_q", None), "--verify-q", d)
     if user_Q is not None and user_P is None:
         raise InputError("--verify-q needs --verify-p", key="--verify-q")
+    for opt, target in (("--report", args.report), ("--json", args.json)):
+        if target:  # refuse an unwritable destination before the (possibly long) computation
+            if Path(target).is_dir():
+                raise InputError("expected a file name, got a folder", source=str(target), key=opt)
+            check_writable_dir(Path(target).parent, opt)
     quiet = bool(getattr(args, "quiet", False))
     sweeps = not bool(getattr(args, "no_sweep", False))
     cert = certify(gains, unit_mass=bool(args.unit_mass), alpha=alpha, sweeps=sweeps,

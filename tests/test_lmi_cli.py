@@ -139,3 +139,17 @@ def test_per_drone_gains_graph_and_delays_from_yaml(tmp_path):
     cert = certify(g, sweeps=False)
     assert cert.delay_s == 0.06 and not cert.decomposition.reduced
     assert cert.certified and cert.lmi.verified
+
+
+def test_unwritable_report_is_refused_before_computing(tmp_path, monkeypatch, capsys):
+    import lmi._certify
+
+    def boom(*a, **k):  # the certification must not even start
+        raise AssertionError("computed before checking the outputs")
+
+    monkeypatch.setattr(lmi._certify, "certify", boom)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc = cli.main(["certify", str(DATA / "point_mass_ch8.yaml"),
+                   "--report", str(blocker / "r.md"), "--quiet"])
+    assert rc == 2 and "--report" in capsys.readouterr().err
