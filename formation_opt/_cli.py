@@ -35,12 +35,12 @@ def run_solve(args: argparse.Namespace) -> int:
         raise InputError(f"expected --starts >= 1, got {args.starts}", key="--starts")
     if args.audit < 0:
         raise InputError(f"expected --audit >= 0, got {args.audit}", key="--audit")
-    system = load_system(path, require_mission=True)
-    outdir = check_writable_dir(args.outdir, "-o/--outdir")
-    if not args.no_trajectory:
-        parse_trajectory_options(system)  # a bad trajectory: section is refused before solving
     if args.refresh < 0:
         raise InputError(f"expected --refresh >= 0, got {args.refresh}", key="--refresh")
+    system = load_system(path, require_mission=True)
+    if not args.no_trajectory:
+        parse_trajectory_options(system)  # a bad trajectory: section is refused before solving
+    outdir = check_writable_dir(args.outdir, "-o/--outdir")
     options = SolverOptions(starts=args.starts, refresh_starts=args.refresh, seed=args.seed)
     solver = FormationSolver(system, options)
     mission = solve_mission(system, solver=solver, audit_starts=args.audit,
@@ -50,8 +50,7 @@ def run_solve(args: argparse.Namespace) -> int:
     if mission.success and not args.no_trajectory:
         traj_report = write_trajectories(system, mission, outdir, solver=solver,
                                          progress=not args.quiet, plot=not args.no_plot)
-        if traj_report is not None:
-            extra["trajectory"] = traj_report.to_dict()
+        extra["trajectory"] = traj_report.to_dict()
     files = write_outputs(system, mission, outdir, plot=not args.no_plot, extra=extra)
     if traj_report is not None:
         files += [Path(f) for f in traj_report.files]
@@ -62,10 +61,9 @@ def run_solve(args: argparse.Namespace) -> int:
             print(f"trajectory: {traj_report.message}")
             for w in traj_report.warnings:
                 print(f"warning: {w}")
-        out = outdir
-        rel = sorted({str(Path(f).resolve().relative_to(out.resolve())) for f in files})
+        rel = sorted({str(Path(f).resolve().relative_to(outdir.resolve())) for f in files})
         shown = ", ".join(rel[:10]) + (f", ... ({len(rel) - 10} more)" if len(rel) > 10 else "")
-        print(f"wrote {len(rel)} files to {out}/: {shown}")
+        print(f"wrote {len(rel)} files to {outdir}/: {shown}")
     if not mission.success:
         for k in mission.failed:
             print(f"waypoint {k} (t = {system.waypoints[k].t_s:g} s): "
