@@ -230,8 +230,11 @@ class _Ctx:
                 m = a
             else:
                 raise self.fail(key, f"expected a 3-vector (diagonal) or a 3x3 matrix, got shape {a.shape}")
-        if not np.allclose(m, m.T, atol=1e-12):
-            raise self.fail(key, "expected a symmetric gain matrix")
+        if np.abs(m - m.T).max() > 1e-12 * max(1.0, np.abs(m).max()):
+            hint = ("; a 3x3 list is read as one full gain matrix (for one gain per drone, give "
+                    "a mapping {drone name: gain} or the drone's own kp/kd)")
+            raise self.fail(key, "expected a symmetric gain matrix" + hint)
+        m = 0.5 * (m + m.T)
         ev = np.linalg.eigvalsh(m)
         if definite and ev.min() <= 0:
             raise self.fail(key, f"expected a positive definite gain, eigenvalues {np.round(ev, 6).tolist()}")
@@ -345,6 +348,49 @@ def _parse_constraints(ctx: _Ctx, raw: Any, n: int) -> Constraints:
                        max_altitude_m=hi, min_tension_n=tmin)
 
 
+def _per_drone_gains(ctx: _Ctx, c: Mapping, name: str, drones_raw: list[Mapping]) -> np.ndarray:
+    """``controller.kp`` (or kd) for every drone, shape (n, 3, 3).
+
+    Accepted: one gain for all (scalar, 3-vector diagonal, 3x3), one per drone as a mapping
+    ``{drone name: gain}`` or as an n x 3 x 3 list; a drone's own ``kp``/``kd`` overrides.
+    """
+    n = len(drones_raw)
+    names = [str(d.get("name", f"uav{i + 1}")) for i, d in enumerate(drones_raw)]
+    raw = c.get(name, [1.0, 1.0, 1.0])
+    key = f"controller.{name}"
+    per: list[Any]
+    if isinstance(raw, Mapping):
+        unknown = [k for k in raw if k not in names]
+        if unknown:
+            raise ctx.fail(f"{key}.{unknown[0]}", f"unknown drone; drones: {', '.join(names)}")
+        missing = [x for i, x in enumerate(names) if x not in raw and name not in drones_raw[i]]
+        if missing:
+            raise ctx.fail(key, f"no {name} for drone(s) {', '.join(missing)}")
+        per = [(raw.get(x), f"{key}.{x}") for x in names]
+    elif isinstance(raw, list) and np.ndim(raw) == 3 and len(raw) == n:
+        per = [(raw[i], f"{key}[{i}]") for i in range(n)]
+    elif isinstance(raw, list) and n != 3 and np.shape(raw) == (n, 3):
+        per = [(raw[i], f"{key}[{i}]") for i in range(n)]  # one diagonal per drone
+    else:
+        per = [(raw, key)] * n
+    out = []
+    for i, d in enumerate(drones_raw):
+        value, k = (d[name], f"drones[{i}].{name}") if name in d else per[i]
+        out.append(ctx.gain(value, k, definite=True))
+    return np.stack(out)
+
+
+def _coupling_gain(ctx: _Ctx, value: Any, key: str) -> np.ndarray:
+    """One coupling gain ``K_*_ij`` for every neighbour pair (scale pairs with ``graph``)."""
+    if isinstance(value, list) and np.shape(value) == (3, 3):
+        a = np.asarray(value, dtype=float) if all(isinstance(x, list) for x in value) else None
+        if a is not None and np.allclose(a, a[0]) and not np.allclose(a, np.diag(np.diag(a))):
+            raise ctx.fail(key, "three equal rows look like one diagonal per drone; a coupling gain "
+                                "is one 3-vector or 3x3 matrix for every neighbour pair (weights "
+                                "per pair go in controller.graph)")
+    return ctx.gain(value, key, definite=False)
+
+
 def _parse_controller(ctx: _Ctx, raw: Any, drones_raw: list[Mapping], n: int) -> Controller:
     c = ctx.mapping(raw or {}, "controller", CONTROLLER_KEYS)
     model = c.get("model", "pd")
@@ -352,16 +398,12 @@ def _parse_controller(ctx: _Ctx, raw: Any, drones_raw: list[Mapping], n: int) ->
         raise ctx.fail("controller.model", f"expected 'pd' or 'integral', got {model!r}")
     if model == "pd" and "kp" not in c and not all("kp" in d for d in drones_raw):
         raise ctx.fail("controller.kp", "missing (required for model 'pd': the 8.2 offsets depend on it)")
-    kp_default = c.get("kp", [1.0, 1.0, 1.0])
-    kd_default = c.get("kd", [1.0, 1.0, 1.0])
-    kp = np.stack([ctx.gain(d.get("kp", kp_default), f"drones[{i}].kp" if "kp" in d else "controller.kp", definite=True)
-                   for i, d in enumerate(drones_raw)])
-    kd = np.stack([ctx.gain(d.get("kd", kd_default), f"drones[{i}].kd" if "kd" in d else "controller.kd", definite=True)
-                   for i, d in enumerate(drones_raw)])
+    kp = _per_drone_gains(ctx, c, "kp", drones_raw)
+    kd = _per_drone_gains(ctx, c, "kd", drones_raw)
     graph = np.ones((n, n)) if "graph" not in c else _pair_matrix(ctx, c["graph"], "controller.graph", n)
     np.fill_diagonal(graph, 0.0)
-    kpc = ctx.gain(c.get("kp_coupling", 0.0), "controller.kp_coupling", definite=False)
-    kdc = ctx.gain(c.get("kd_coupling", 0.0), "controller.kd_coupling", definite=False)
+    kpc = _coupling_gain(ctx, c.get("kp_coupling", 0.0), "controller.kp_coupling")
+    kdc = _coupling_gain(ctx, c.get("kd_coupling", 0.0), "controller.kd_coupling")
     kp_ij = graph[:, :, None, None] * kpc[None, None]
     kd_ij = graph[:, :, None, None] * kdc[None, None]
     delay_default = c.get("delay", 0.0)

@@ -11,6 +11,9 @@ import numpy as np
 from formation_opt import InputError, load_system
 from formation_opt._io import atomic_write_json, atomic_write_text, check_writable_dir
 
+MAX_DELAY_S = 1000.0  # communication delays are milliseconds to seconds
+MAX_ALPHA_DELAY = 50.0  # e^(alpha h) up to ~5e21: beyond, S* data is not representable in a solver
+
 
 def _check_number(value, key: str, *, positive: bool = False) -> float | None:
     if value is None:
@@ -48,9 +51,17 @@ def run_certify(args) -> int:
     from ._report import markdown, save_plot, summary
 
     delay = _check_number(getattr(args, "delay", None), "--delay")
+    if delay is not None and delay > MAX_DELAY_S:
+        raise InputError(f"expected a delay of at most {MAX_DELAY_S:g} s, got {delay:g}", key="--delay")
     alpha = _check_number(getattr(args, "alpha", 1.0), "--alpha", positive=True)
     system = load_system(args.system, require_payload=False)
     gains = gains_from_system(system, delay)
+    h = float(np.max(gains.delay_s)) if delay is None else delay
+    if alpha * h > MAX_ALPHA_DELAY:
+        raise InputError(f"alpha x delay = {alpha * h:.3g} is beyond what Theorem 4 can be "
+                         f"evaluated at (e^(alpha h) overflows the LMI data); expected "
+                         f"alpha x delay <= {MAX_ALPHA_DELAY:g}",
+                         key="--alpha" if delay is None else "--delay")
     d = 6 * gains.n
     user_P = _load_matrix(getattr(args, "verify_p", None), "--verify-p", d)
     user_Q = _load_matrix(getattr(args, "verify_q", None), "--verify-q", d)

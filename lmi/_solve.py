@@ -174,7 +174,7 @@ class LmiProblem:
                     prob.solve(solver=name)
                 raw = prob.status
                 status = map_status(CVXPY_STATUS, raw, name)
-            except cp.error.SolverError as exc:
+            except (cp.error.SolverError, ValueError, OverflowError) as exc:  # NaN/inf data too
                 attempts.append((name, "solver_error", str(exc).splitlines()[0] if str(exc) else ""))
                 got = got or (name, "solver_error", Status.NUMERICAL_ERROR, None, None, float("nan"))
                 continue
@@ -207,7 +207,8 @@ class LmiProblem:
         if ok:
             final, msg = status, "certificate verified in numpy"
         elif tval <= thresh:
-            final, msg = Status.INFEASIBLE, f"no certificate: optimal margin t* = {tval:.3g} <= 0"
+            final, msg = Status.INFEASIBLE, (f"no certificate: optimal margin t* = {tval:.3g} is "
+                                             "zero to solver precision")
         else:
             final = Status.VERIFICATION_FAILED
             w = max(vers, key=lambda v: v.s_max_eig / v.s_scale)

@@ -89,8 +89,12 @@ class Decomposition:
         return self.axes or self.modes
 
 
-def _common_axes(mats: list[np.ndarray], tol: float = 1e-10) -> np.ndarray | None:
-    """An orthonormal R diagonalising every symmetric 3x3 matrix in ``mats``, or None."""
+def _common_axes(mats: list[np.ndarray], tol: float = 1e-12) -> np.ndarray | None:
+    """An orthonormal R diagonalising every symmetric 3x3 matrix in ``mats``, or None.
+
+    ``tol`` (relative) is tighter than the invariance check of :func:`decompose` (1e-9), so an
+    accepted basis never drops a coupling that check would notice.
+    """
     mats = [0.5 * (m + m.T) for m in mats]
     if all(np.abs(m - np.diag(np.diag(m))).max() <= tol * max(1.0, np.abs(m).max()) for m in mats):
         return np.eye(3)
@@ -99,9 +103,13 @@ def _common_axes(mats: list[np.ndarray], tol: float = 1e-10) -> np.ndarray | Non
     _, R = np.linalg.eigh(comb)
     for m in mats:
         D = R.T @ m @ R
-        if np.abs(D - np.diag(np.diag(D))).max() > 1e-8 * max(1.0, np.abs(m).max()):
+        if np.abs(D - np.diag(np.diag(D))).max() > tol * max(1.0, np.abs(m).max()):
             return None
     return R
+
+
+class _NotInvariant(ArithmeticError):
+    """A candidate reduction failed the invariance check: fall back to a coarser one."""
 
 
 def _identical(gains: Gains, unit_mass: bool, tol: float = 1e-12):
@@ -142,6 +150,26 @@ def _identical(gains: Gains, unit_mass: bool, tol: float = 1e-12):
 def decompose(gains: Gains, unit_mass: bool = False, *, use_axes: bool = True,
               use_modes: bool = True, keep_basis: bool | None = None,
               check: bool = True) -> Decomposition:
+    """Split the delay system into invariant blocks (see :func:`_decompose`).
+
+    A reduction whose blocks fail the invariance check (gains only nearly structured) is
+    dropped for the next coarser one: axes and modes, then modes, then axes, then none.
+    """
+    tries = [(a, m) for a, m in ((True, True), (False, True), (True, False), (False, False))
+             if (use_axes or not a) and (use_modes or not m)]
+    for k, (a, m) in enumerate(tries):
+        try:
+            return _decompose(gains, unit_mass, use_axes=a, use_modes=m, keep_basis=keep_basis,
+                              check=check)
+        except _NotInvariant:
+            if k == len(tries) - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _decompose(gains: Gains, unit_mass: bool = False, *, use_axes: bool = True,
+               use_modes: bool = True, keep_basis: bool | None = None,
+               check: bool = True) -> Decomposition:
     """Split the delay system into invariant blocks.
 
     Parameters
@@ -229,10 +257,10 @@ def decompose(gains: Gains, unit_mass: bool = False, *, use_axes: bool = True,
             for A, Ab in ((A1, b.A1), (A2, b.A2)):
                 err = np.abs(A @ U - U @ Ab).max()
                 if err > 1e-9 * max(1.0, np.abs(A).max()):
-                    raise AssertionError(f"block {b.label} is not invariant (residual {err:.2e})")
+                    raise _NotInvariant(f"block {b.label} is not invariant (residual {err:.2e})")
             total += b.multiplicity * b.A1.shape[0]
         if total != d:
-            raise AssertionError(f"blocks cover {total} of {d} dimensions")
+            raise _NotInvariant(f"blocks cover {total} of {d} dimensions")
     merged: list[Block] = []
     for b in blocks:  # identical blocks (e.g. isotropic gains: equal axes) are solved once
         for k, c in enumerate(merged):

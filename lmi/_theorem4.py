@@ -251,7 +251,7 @@ def solve_theorem4(system: DelaySystem, alpha: float, *, Q: np.ndarray | str | N
                 prob.solve(solver=name)
             raw = prob.status
             status = map_status(CVXPY_STATUS, raw, name)
-        except cp.error.SolverError as exc:
+        except (cp.error.SolverError, ValueError, OverflowError) as exc:  # NaN/inf data too
             raw, status = "solver_error", Status.NUMERICAL_ERROR
             attempts.append((name, raw, str(exc).splitlines()[0] if str(exc) else ""))
             continue
@@ -279,7 +279,7 @@ def solve_theorem4(system: DelaySystem, alpha: float, *, Q: np.ndarray | str | N
         final = status
     elif tval <= 1e-7 * (1.0 if q_mode == "free" else max(system.delay_s, 1e-12)):
         final = Status.INFEASIBLE
-        msg = f"no certificate: optimal margin t* = {tval:.3g} <= 0 (LMI infeasible)"
+        msg = f"no certificate: optimal margin t* = {tval:.3g} is zero to solver precision (LMI infeasible)"
     else:
         final = Status.VERIFICATION_FAILED
         msg = (f"solver margin t* = {tval:.3g} but numpy check failed "

@@ -133,3 +133,25 @@ def test_numbers_yaml_reads_as_text_and_duplicate_keys(tmp_path):
     f.write_text("gravity: 9.81\ngravity: 9.8\ndrones: []\n")
     with pytest.raises(InputError, match="appears twice"):
         fo.load_system(f)
+
+
+def test_per_drone_controller_gains_forms():
+    s = load(lambda d: d["controller"].__setitem__(
+        "kp", {"uav1": [9, 6, 9], "uav2": [10, 6, 9], "uav3": 11}))
+    np.testing.assert_allclose(s.controller.kp[:, 0, 0], [9, 10, 11])
+    np.testing.assert_allclose(s.controller.kp[2], 11 * np.eye(3))
+    s = load(lambda d: d["controller"].__setitem__(
+        "kd", [np.diag([3, 2, 2]).tolist(), np.diag([4, 2, 2]).tolist(), np.diag([5, 2, 2]).tolist()]))
+    np.testing.assert_allclose(s.controller.kd[:, 0, 0], [3, 4, 5])
+    with pytest.raises(InputError, match="no kp for drone"):
+        load(lambda d: d["controller"].__setitem__("kp", {"uav1": [9, 6, 9]}))
+    with pytest.raises(InputError, match="unknown drone"):
+        load(lambda d: d["controller"].__setitem__("kp", {"uav9": [9, 6, 9]}))
+    # three drones' diagonals written as a 3x3 list are not silently read as one matrix
+    with pytest.raises(InputError, match="one full gain matrix"):
+        load(lambda d: d["controller"].__setitem__("kp", [[9, 6, 9]] * 3))
+    with pytest.raises(InputError, match="one diagonal per drone"):
+        load(lambda d: d["controller"].__setitem__("kp_coupling", [[2.25, 2.25, 2.25]] * 3))
+    # nearly symmetric is not symmetric (numpy's default rtol would have let it through)
+    with pytest.raises(InputError, match="symmetric"):
+        load(lambda d: d["controller"].__setitem__("kp", [[9, 1, 0], [1.000005, 6, 0], [0, 0, 9]]))

@@ -153,3 +153,11 @@ def test_unwritable_report_is_refused_before_computing(tmp_path, monkeypatch, ca
     rc = cli.main(["certify", str(DATA / "point_mass_ch8.yaml"),
                    "--report", str(blocker / "r.md"), "--quiet"])
     assert rc == 2 and "--report" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [["--alpha", "17000"], ["--delay", "1e6"], ["--delay", "1e308"]])
+def test_extreme_alpha_delay_are_bad_input(tmp_path, capsys, args):
+    out = tmp_path / "c.json"
+    rc = cli.main(["certify", str(DATA / "point_mass_ch8.yaml"), *args, "--json", str(out), "--quiet"])
+    assert rc == 2 and not out.exists()
+    assert args[0] in capsys.readouterr().err

@@ -111,3 +111,16 @@ def test_status_table_is_explicit():
     assert map_status(CVXPY_STATUS, "infeasible_inaccurate", "cvxpy") is Status.INFEASIBLE
     with pytest.raises(SolverError):
         map_status(CVXPY_STATUS, "something new", "cvxpy")
+
+
+def test_nearly_structured_gains_fall_back_instead_of_crashing():
+    # a 3e-8 off-diagonal damping term: not exactly axis-decoupled; the reduction must not drop
+    # it silently nor crash, but fall back to a coarser (still exact) structure
+    kd = np.array([[3.75, 3e-8, 0.0], [3e-8, 2.25, 0.0], [0.0, 0.0, 2.25]])
+    g = make_gains(np.diag([9.0, 6.0, 9.0]), kd, 2.25 * np.eye(3), 1.05 * np.eye(3),
+                   delay_s=0.04, masses_kg=[0.67] * 3)
+    dec = decompose(g)
+    assert not dec.axes  # the axes do not decouple exactly any more
+    full = decompose(g, use_axes=False, use_modes=False)
+    assert sum(b.multiplicity * b.A1.shape[0] for b in dec.blocks) == 18
+    assert len(full.blocks) == 1
