@@ -99,6 +99,17 @@ class FormationResult:
         return self.cost_w / self.lower_bound_w - 1.0 if self.lower_bound_w > 0 else float("nan")
 
 
+@dataclass(frozen=True)
+class _Physics:
+    """Everything derived from one solution vector, computed (and verified) once."""
+
+    positions_m: np.ndarray
+    tensions_n: np.ndarray
+    thrusts_n: np.ndarray
+    references_m: np.ndarray
+    verification: Verification
+
+
 @dataclass
 class _Attempt:
     x: np.ndarray
@@ -110,6 +121,7 @@ class _Attempt:
     iterations: int
     verification: Verification | None
     origin: str
+    physics: _Physics | None = None
 
     @property
     def good(self) -> bool:
@@ -197,10 +209,19 @@ class FormationSolver:
                        cost=float(sol["f"]), status=status, backend_status=backend,
                        iterations=int(st.get("iter_count", 0)), verification=None, origin=origin)
         if status.success:
-            n = self.system.n
-            att.verification = verify_formation(self.system, par[:3], par[3:].reshape(3, 3, order="F"),
-                                                x[:3 * n].reshape(n, 3), x[3 * n:])
+            att.physics = self._physics(x, par[:3], par[3:].reshape(3, 3, order="F"))
+            att.verification = att.physics.verification
         return att
+
+    def _physics(self, x: np.ndarray, pos, R) -> _Physics:
+        """Thrusts, eq. 8.2 references and the independent verification of ``x``."""
+        s = self.system
+        n = s.n
+        q = x[:3 * n].reshape(n, 3)
+        T = x[3 * n:]
+        f = cable_forces(s, q, T, attachment_points(s, pos, R))
+        qref = q - reference_offsets(s.controller, f)
+        return _Physics(q, T, thrust_vectors(s, f), qref, verify_formation(s, pos, R, q, T, qref))
 
     # ------------------------------------------------------------------ solve
     def solve(self, position_m, rotation=None, *, warm: FormationResult | None = None,
@@ -300,15 +321,9 @@ class FormationSolver:
         return self._failure(pos, R, status, msg, viol, len(attempts), t0, a.origin, a)
 
     def _result(self, a: _Attempt, pos, R, tried: int, t0: float) -> FormationResult:
-        s = self.system
-        n = s.n
-        q = a.x[:3 * n].reshape(n, 3)
-        T = a.x[3 * n:]
-        f = cable_forces(s, q, T, attachment_points(s, pos, R))
-        mu = thrust_vectors(s, f)
-        qref = q - reference_offsets(s.controller, f)
-        ver = verify_formation(s, pos, R, q, T, qref)
-        power = hover_power(s, mu)
+        ph = a.physics if a.physics is not None else self._physics(a.x, pos, R)
+        q, T, mu, qref, ver = ph.positions_m, ph.tensions_n, ph.thrusts_n, ph.references_m, ph.verification
+        power = hover_power(self.system, mu)
         ok = a.status.success and ver.passed
         status = a.status if ok else Status.VERIFICATION_FAILED
         msg = f"{a.backend_status}; {ver.describe()}" if ok else f"verification failed: {ver.describe()}"
