@@ -20,7 +20,7 @@ Usage::
     python bench/bench_dynamic.py [--feedforward none velocity velocity_acceleration]
                                   [--waypoints 50] [--skip-time] [--skip-sim] [--json FILE]
                                   [--time-feedforward velocity_acceleration]
-                                  [--engine mujoco|rk4] [--skip-heavy]
+                                  [--engine mujoco|rk4] [--skip-heavy] [--skip-plate]
                                   [--heavy-max-speed 1.0]
 
 3. (MuJoCo) data/heavy_lift_8.yaml with ``trajectory.max_speed`` (default 1 m/s), both
@@ -172,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-time", action="store_true")
     ap.add_argument("--skip-sim", action="store_true")
     ap.add_argument("--skip-heavy", action="store_true", help="skip the heavy_lift_8 flights")
+    ap.add_argument("--skip-plate", action="store_true", help="skip the rigid_plate_4 flights")
     ap.add_argument("--heavy-max-speed", type=float, default=1.0,
                     help="trajectory.max_speed of the heavy_lift_8 flights (m/s)")
     ap.add_argument("--engine", choices=("rk4", "mujoco"), default="mujoco",
@@ -184,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     result: dict = {"integrator": "test-grade RK4 (tests/closed_loop_model.py), not MuJoCo"
                     if args.engine == "rk4" else "MuJoCo (formation_opt.simulation)"}
     ok = True
-    if not args.skip_sim:
+    if not args.skip_sim and not args.skip_plate:
         system = fo.load_system(ROOT / "data" / "rigid_plate_4.yaml")
         J = plate_inertia(system)
         solver = fo.FormationSolver(system)

@@ -27,7 +27,7 @@ from numpy.polynomial import polynomial as npoly
 from scipy.interpolate import BPoly, PPoly, make_interp_spline
 from scipy.spatial.transform import Rotation
 
-from ..model import matrix_to_quat, quat_to_matrix, slerp
+from ..model import matrix_to_quat, slerp
 
 SHAPES = ("min_snap", "min_jerk", "min_crackle", "min_pop")
 
@@ -212,8 +212,21 @@ class PosePath:
         return slerp(self.q0, self.q1, np.clip(np.atleast_1d(np.asarray(s, float)), 0.0, 1.0))
 
     def rotation(self, s) -> np.ndarray:
-        """Rotation matrices at ``s``, shape (N, 3, 3)."""
-        return quat_to_matrix(self.quaternion(s))
+        """Rotation matrices at ``s`` (clipped to [0, 1]), shape (N, 3, 3).
+
+        ``R0 exp(s [rotvec]x)`` (Rodrigues' formula, vectorised): the same rotation as the
+        slerp of :meth:`quaternion` (``rotvec`` is the shorter arc), without a scipy
+        ``Rotation`` per call (the dynamic step evaluates thousands)."""
+        s = np.clip(np.atleast_1d(np.asarray(s, float)), 0.0, 1.0)
+        angle = float(np.linalg.norm(self.rotvec))
+        if angle < 1e-12:
+            return np.broadcast_to(self.R0, (len(s), 3, 3)).copy()
+        x, y, z = self.rotvec / angle
+        K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+        th = s * angle
+        E = (np.eye(3)[None] + np.sin(th)[:, None, None] * K[None]
+             + (1.0 - np.cos(th))[:, None, None] * (K @ K)[None])
+        return self.R0[None] @ E
 
     def angular_velocity(self, sdot) -> np.ndarray:
         """World-frame angular velocity for path speed ``sdot`` (1/s), shape (N, 3)."""

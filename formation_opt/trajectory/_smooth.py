@@ -21,6 +21,9 @@ from ._polynomial import REST_ORDER, PosePath, compose_law, hermite_pieces, law_
 
 SMOOTH_DEGREES = (3, 5, 7, 9)   # degrees in s tried for the internal forces, smoothest first
 NEAR_M = 0.02                  # m; samples this close to the safe distance are constrained
+PLAN_MARGIN_M = 0.0            # m; the smooth motion keeps every pair this far beyond d_s (the
+                               # controller's lag eats up to ~1 mm of it in flight)
+ACCEPT_M = 1e-6                # m; a fit this close to the margin needs no constraint
 DENSE_PER_SEGMENT = 240         # dense samples in tau of the smooth motion (quintic spline)
 
 
@@ -133,42 +136,19 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
             cands.append((-float(margins(q).min()), accel(q), deg, c, V, Vf, q, F))
     if not cands:
         return None
-    ok = [c for c in cands if c[0] <= tol_m]
+    ok = [c for c in cands if c[0] <= ACCEPT_M - PLAN_MARGIN_M]
     if ok:
         short, _, deg, c, V, Vf, q, F = min(ok, key=lambda c: c[1])
     else:
         # keep the safe distance: least squares to the solved internal forces subject to
-        # every pair's distance at the dense samples (scipy SLSQP, a few dozen unknowns)
-        from scipy.optimize import minimize
+        # every pair's distance at the dense samples (sequential linearisation, each step an
+        # inequality-constrained linear least squares, see :func:`_lsi`)
         short, _, deg, c, V, Vf, q, F = min(cands, key=lambda c: c[0])
-        # the constraint on every other sample, its Jacobian by batched forward differences
-        # (the internal forces enter linearly, one vectorised evaluation for all unknowns)
-        sub = slice(0, None, 2)
-        ps, Rs, WGs, lfs, Vs = p[sub], R[sub], WG[sub], lf0[sub], Vf[sub]
-        nl = lam.shape[1]
-
-        def marg_batch(X, keep=None):                 # X (B, ncol * nl) -> (B, n_constraints)
-            lf = lfs[None] + np.einsum("km,bml->bkl", Vs, X.reshape(len(X), -1, nl))
-            Fb = (WGs[None] + lf @ Nb.T).reshape(len(X), len(ps), n, 3)
-            Fw = np.einsum("kab,zkib->zkia", Rs, Fb)
-            qb = ps[None] + l[None, None, :, None] * Fw / np.linalg.norm(Fw, axis=-1, keepdims=True)
-            g = np.concatenate([np.linalg.norm(qb[:, :, i] - qb[:, :, j], axis=-1) - ds[i, j]
-                                for i, j in pairs], axis=1) + 0.5 * tol_m
-            return g if keep is None else g[:, keep]
-
-        # only the samples near the limit (within NEAR_M at the start) are constrained
-        keep0 = np.flatnonzero(marg_batch(c[None])[0] < NEAR_M)
-
-        def cjac(x, h=1e-6):
-            X = x[None] + h * np.vstack([np.zeros(len(x)), np.eye(len(x))])
-            g = marg_batch(X, keep0)
-            return ((g[1:] - g[0]) / h).T
-
-        res = minimize(_lsq, c, args=(V[1:-1], (lam - base)[1:-1]), jac=True, method="SLSQP",
-                       constraints=[{"type": "ineq", "fun": lambda x: marg_batch(x[None], keep0)[0],
-                                     "jac": cjac}],
-                       options={"maxiter": 20, "ftol": 1e-8})
-        q, F, Tn = motion(res.x, Vf)
+        x = _keep_distance(c, V[1:-1], (lam - base)[1:-1], Vf, R, Nb, l, pairs, ds,
+                           lambda x: motion(x, Vf), tol_m)
+        if x is None:
+            return None
+        q, F, Tn = motion(x, Vf)
         short = -float(margins(q).min())
         if Tn.min() <= 0 or short > tol_m:
             return None
@@ -182,10 +162,94 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
     return make_interp_spline(fine, q, k=5), make_interp_spline(fine, F, k=5), deg
 
 
-def _lsq(x: np.ndarray, A: np.ndarray, y: np.ndarray):
-    """``||A X - y||^2`` and its gradient (``X`` is ``x`` as (A.shape[1], -1))."""
-    r = A @ x.reshape(A.shape[1], -1) - y
-    return float((r * r).sum()), (2.0 * A.T @ r).ravel()
+def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8):
+    """Internal-force coefficients close (least squares ``||A X - Y||``) to ``c`` that keep
+    every pair at least ``d_s + PLAN_MARGIN_M`` apart at the dense samples (where the
+    coefficients can move them: not at the waypoints, whose formations are fixed).
+
+    Sequential linearisation: the distances are linearised at the current coefficients (the
+    exact Jacobian of ``q_i = p_i + l_i F_i / |F_i|``, which is linear in the coefficients
+    through ``F``), and each step solves the linear least squares with those inequalities
+    (:func:`_lsi`, exact). Stops when the linearised step meets the distances. Returns the
+    coefficients (``c``'s shape) or None.
+    """
+    nl = Nb.shape[1]
+    n = len(l)
+    ncol = Vf.shape[1]
+    Ak = np.kron(A, np.eye(nl))
+    y = Y.ravel()
+    ii = np.array([i for i, _ in pairs])
+    jj = np.array([j for _, j in pairs])
+    dsp = ds[ii, jj]
+    # R_k N_i: the world-frame force of drone i per unit internal force, (K, n, 3, nl)
+    RN = np.einsum("kab,ibl->kial", R, Nb.reshape(n, 3, nl))
+    # start from the regularised fit (the candidates' minimum-norm lstsq keeps singular values
+    # down to round-off: on a rank-deficient fit its coefficients can be huge)
+    x = _lsi(Ak, y, np.zeros((0, Ak.shape[1])), np.zeros(0), np.zeros_like(c))
+    target = PLAN_MARGIN_M
+    for _ in range(iterations):
+        q, F, Tn = motion(x)
+        if Tn.min() <= 0:
+            return None
+        dq = q[:, ii] - q[:, jj]                                     # (K, P, 3)
+        dist = np.linalg.norm(dq, axis=-1)
+        g = dist - dsp[None, :] - target                             # >= 0 wanted
+        near = np.argwhere(g < NEAR_M)
+        k, pr = near[:, 0], near[:, 1]
+        e = dq[k, pr] / dist[k, pr][:, None]                        # (C, 3)
+        w = np.zeros((len(k), nl))
+        for sign, drone in ((1.0, ii[pr]), (-1.0, jj[pr])):
+            ue = F[k, drone] / Tn[k, drone][:, None]
+            proj = e - ue * (ue * e).sum(axis=1, keepdims=True)     # (I - u u^T) e
+            w += sign * (l[drone] / Tn[k, drone])[:, None] * np.einsum(
+                "ca,cal->cl", proj, RN[k, drone])
+        J = (Vf[k][:, :, None] * w[:, None, :]).reshape(len(k), ncol * nl)
+        movable = np.abs(J).max(axis=1) > 1e-9 * np.abs(J).max()   # the waypoints are fixed
+        J, gk = J[movable], g[k, pr][movable]
+        if not len(gk) or gk.min() >= -ACCEPT_M:
+            return x
+        # linearised: g + J dx >= -ACCEPT_M / 2 (a sample that is short by less needs no move:
+        # next to a waypoint, where J is tiny, it would need a large one)
+        x_new = _lsi(Ak, y, J, J @ x - gk - 0.5 * ACCEPT_M, np.zeros_like(x))
+        if x_new is None:
+            return None
+        if np.abs(x_new - x).max() < 1e-9 * (1.0 + np.abs(x).max()):
+            return x_new
+        x = x_new
+    return x
+
+
+def _lsi(A: np.ndarray, y: np.ndarray, C: np.ndarray, d: np.ndarray, x_ref: np.ndarray,
+         ridge: float = 1e-6):
+    """``min ||A x - y||^2 + rho^2 ||x - x_ref||^2`` subject to ``C x >= d`` (Lawson & Hanson's
+    LSI: reduced to a least distance problem, solved exactly by scipy's NNLS).
+
+    ``rho = ridge * sigma_max(A)``: the fit's matrix is rank deficient (more polynomial
+    coefficients than the formations determine), and without the pull to ``x_ref`` the
+    constraints would be met along its null space with unbounded coefficients. Returns None
+    when the constraints are infeasible."""
+    from scipy.linalg import solve_triangular
+    from scipy.optimize import nnls
+
+    nx = A.shape[1]
+    rho = ridge * max(float(np.linalg.norm(A, 2)), 1e-300)
+    Q, Rr = np.linalg.qr(np.vstack([A, rho * np.eye(nx)]))
+    b = Q.T @ np.concatenate([y, rho * x_ref])
+    x_ls = solve_triangular(Rr, b)
+    h = d - C @ x_ls
+    if not len(h) or h.max() <= 0.0:
+        return x_ls
+    G = solve_triangular(Rr, C.T, trans="T").T                       # C R^-1
+    # least distance: min ||z|| s.t. G z >= h  <=>  NNLS on [G^T; h^T] u ~ e_{nx+1}
+    E = np.vstack([G.T, h[None, :]])
+    f = np.zeros(nx + 1)
+    f[-1] = 1.0
+    u, _ = nnls(E, f, maxiter=50 * E.shape[1])
+    r = E @ u - f
+    if abs(r[-1]) < 1e-12:
+        return None
+    z = -r[:nx] / r[-1]
+    return x_ls + solve_triangular(Rr, z)
 
 
 def settle_pieces(t: np.ndarray, ref: np.ndarray, last, yaw: np.ndarray, shape: str, n: int,
