@@ -268,12 +268,33 @@ def dynamic_segment(solver: FormationSolver, fit, shape: str, settings: DynamicS
         acc = acc + settings.relaxation * (acc_new - acc)
         if change < settings.converged_m:
             break
-    # refine: where the spline between two formations leaves the safe distance or the cable
-    # lengths (the active set changes along the path), solve a formation in between
-    for _ in range(REFINE_DEPTH):
+    def wrench(lw):
+        a, mb = payload_motion(system, path.pose, lw, T, settings.inertia_kgm2)
+        fw = system.payload.mass_kg * (a + system.gravity * E_Z[None, :])
+        return np.concatenate([np.einsum("kba,kb->ka", path.pose.rotation(lw[0]), fw), mb],
+                              axis=1)
+
+    use_smooth = settings.smooth and _steps_fit(system, settings, shape)
+    smooth = None
+    for depth in range(REFINE_DEPTH + 1):
+        if use_smooth:
+            # the smooth motion keeps the constraints itself: the formations solved so far are
+            # its data, and refining them (below) is needed only when it fails
+            smooth = smooth_motion(system, path.pose, shape, tau,
+                                   np.stack([_forces(system, fr) for fr in forms]), wrench,
+                                   min(0.5 * opts_tol[0], DISTANCE_REFINE_M))
+            if smooth is not None:
+                break
+        if depth == REFINE_DEPTH:
+            break
+        # refine: where the spline between two formations leaves the safe distance or the
+        # cable lengths (the active set changes along the path), solve a formation in between
         bad = _bad_intervals(system, path.pose, shape, tau, forms, opts_tol)
         if not bad:
-            break
+            if not use_smooth:
+                break
+            use_smooth = False            # nothing to refine: the spline through them it is
+            continue
         for k in sorted(bad, reverse=True):
             tm = 0.5 * (tau[k] + tau[k + 1])
             lm = law_derivatives(shape, [tm])
@@ -296,15 +317,6 @@ def dynamic_segment(solver: FormationSolver, fit, shape: str, settings: DynamicS
     D2 = _second_derivative_matrix(tau)
     D2q = D2 if _steps_allowed(solver.system, settings, shape) else None
     D2f = D2 if REST_ORDER[shape] < 4 else None
-    smooth = None
-    if settings.smooth and _steps_fit(system, settings, shape):
-        def wrench(lw):
-            a, mb = payload_motion(system, path.pose, lw, T, settings.inertia_kgm2)
-            fw = system.payload.mass_kg * (a + system.gravity * E_Z[None, :])
-            return np.concatenate([np.einsum("kba,kb->ka", path.pose.rotation(lw[0]), fw), mb],
-                                  axis=1)
-        smooth = smooth_motion(system, path.pose, shape, tau, f, wrench,
-                               min(0.5 * opts_tol[0], DISTANCE_REFINE_M))
     if smooth is not None:
         pos_spl, force_spl, _deg = smooth
     else:

@@ -23,6 +23,8 @@ SMOOTH_DEGREES = (3, 5, 7, 9)   # degrees in s tried for the internal forces, sm
 NEAR_M = 0.02                  # m; samples this close to the safe distance are constrained
 PLAN_MARGIN_M = 0.0            # m; the smooth motion keeps every pair this far beyond d_s (the
                                # controller's lag eats up to ~1 mm of it in flight)
+RCOND = 1e-8                   # relative singular-value cut of the fits (fewer formations than
+                               # coefficients: the rest stays zero, not round-off noise)
 ACCEPT_M = 1e-6                # m; a fit this close to the margin needs no constraint
 DENSE_PER_SEGMENT = 240         # dense samples in tau of the smooth motion (quintic spline)
 
@@ -129,7 +131,7 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
                 V, Vf = np.hstack([V, Wdk]), np.hstack([Vf, Wd])
             if not V.shape[1]:
                 continue
-            c = np.linalg.lstsq(V[1:-1], (lam - base)[1:-1], rcond=None)[0].ravel()
+            c = np.linalg.lstsq(V[1:-1], (lam - base)[1:-1], rcond=RCOND)[0].ravel()
             q, F, Tn = motion(c, Vf)
             if Tn.min() <= 0:
                 continue
@@ -143,15 +145,22 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
         # keep the safe distance: least squares to the solved internal forces subject to
         # every pair's distance at the dense samples (sequential linearisation, each step an
         # inequality-constrained linear least squares, see :func:`_lsi`)
-        short, _, deg, c, V, Vf, q, F = min(cands, key=lambda c: c[0])
-        x = _keep_distance(c, V[1:-1], (lam - base)[1:-1], Vf, R, Nb, l, pairs, ds,
-                           lambda x: motion(x, Vf), tol_m)
-        if x is None:
+        # (each candidate basis; the smoothest result is kept)
+        best = None
+        for _, _, deg_c, c, V, Vf, _, _ in cands:
+            x = _keep_distance(c, V[1:-1], (lam - base)[1:-1], Vf, R, Nb, l, pairs, ds,
+                               lambda x, Vf=Vf: motion(x, Vf), tol_m)
+            if x is None:
+                continue
+            q, F, Tn = motion(x, Vf)
+            short = -float(margins(q).min())
+            if Tn.min() <= 0 or short > tol_m:
+                continue
+            if best is None or accel(q) < best[0]:
+                best = (accel(q), q, F, deg_c, short)
+        if best is None:
             return None
-        q, F, Tn = motion(x, Vf)
-        short = -float(margins(q).min())
-        if Tn.min() <= 0 or short > tol_m:
-            return None
+        _, q, F, deg, short = best
     best = (q, F, deg, short)
     q, F, deg, _ = best
     if REST_ORDER[shape] >= 4:          # at rest to the snap: drones and forces start flat
@@ -176,7 +185,6 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
     nl = Nb.shape[1]
     n = len(l)
     ncol = Vf.shape[1]
-    Ak = np.kron(A, np.eye(nl))
     y = Y.ravel()
     ii = np.array([i for i, _ in pairs])
     jj = np.array([j for _, j in pairs])
@@ -185,7 +193,7 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
     RN = np.einsum("kab,ibl->kial", R, Nb.reshape(n, 3, nl))
     # start from the regularised fit (the candidates' minimum-norm lstsq keeps singular values
     # down to round-off: on a rank-deficient fit its coefficients can be huge)
-    x = _lsi(Ak, y, np.zeros((0, Ak.shape[1])), np.zeros(0), np.zeros_like(c))
+    x = _lsi(A, y, np.zeros((0, c.size)), np.zeros(0), np.zeros_like(c))
     target = PLAN_MARGIN_M
     for _ in range(iterations):
         q, F, Tn = motion(x)
@@ -210,7 +218,7 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
             return x
         # linearised: g + J dx >= -ACCEPT_M / 2 (a sample that is short by less needs no move:
         # next to a waypoint, where J is tiny, it would need a large one)
-        x_new = _lsi(Ak, y, J, J @ x - gk - 0.5 * ACCEPT_M, np.zeros_like(x))
+        x_new = _lsi(A, y, J, J @ x - gk - 0.5 * ACCEPT_M, np.zeros_like(x))
         if x_new is None:
             return None
         if np.abs(x_new - x).max() < 1e-9 * (1.0 + np.abs(x).max()):
@@ -219,21 +227,25 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
     return x
 
 
-def _lsi(A: np.ndarray, y: np.ndarray, C: np.ndarray, d: np.ndarray, x_ref: np.ndarray,
+def _lsi(A_small: np.ndarray, y: np.ndarray, C: np.ndarray, d: np.ndarray, x_ref: np.ndarray,
          ridge: float = 1e-6):
-    """``min ||A x - y||^2 + rho^2 ||x - x_ref||^2`` subject to ``C x >= d`` (Lawson & Hanson's
+    """``min ||A x - y||^2 + rho^2 ||x - x_ref||^2`` subject to ``C x >= d``, with
+    ``A = kron(A_small, I)`` (the same fit for every internal-force component) (Lawson & Hanson's
     LSI: reduced to a least distance problem, solved exactly by scipy's NNLS).
 
-    ``rho = ridge * sigma_max(A)``: the fit's matrix is rank deficient (more polynomial
+    ``rho = ridge * sigma_max(A_small)``: the fit's matrix is rank deficient (more polynomial
     coefficients than the formations determine), and without the pull to ``x_ref`` the
     constraints would be met along its null space with unbounded coefficients. Returns None
     when the constraints are infeasible."""
     from scipy.linalg import solve_triangular
     from scipy.optimize import nnls
 
-    nx = A.shape[1]
-    rho = ridge * max(float(np.linalg.norm(A, 2)), 1e-300)
-    Q, Rr = np.linalg.qr(np.vstack([A, rho * np.eye(nx)]))
+    nx = x_ref.size
+    nl = nx // A_small.shape[1]
+    rho = ridge * max(float(np.linalg.norm(A_small, 2)), 1e-300)
+    # QR of [A; rho I] from that of the small per-component matrix (A = kron(A_small, I))
+    Qs, Rs = np.linalg.qr(np.vstack([A_small, rho * np.eye(A_small.shape[1])]))
+    Q, Rr = np.kron(Qs, np.eye(nl)), np.kron(Rs, np.eye(nl))
     b = Q.T @ np.concatenate([y, rho * x_ref])
     x_ls = solve_triangular(Rr, b)
     h = d - C @ x_ls
