@@ -283,7 +283,6 @@ def simulate(system: System, refs: References, options: SimOptions = SimOptions(
     for d in np.unique(dsteps):
         rows = np.repeat(dsteps == d, 3)
         groups.append((int(d), np.where(rows[:, None], N, 0.0)))
-    H = int(dsteps.max()) + 1
     m = system.masses_kg
     hover = (m[:, None] * system.gravity * np.array([0.0, 0.0, 1.0])).ravel()
     umax = system.max_thrusts_n
@@ -297,59 +296,73 @@ def simulate(system: System, refs: References, options: SimOptions = SimOptions(
     lag = 0.0 if options.thrust_lag_s <= 0 else 1.0 - math.exp(-dt / options.thrust_lag_s)
     data.xfrc_applied[pay, :3] = options.wind_n
 
-    out_q = np.empty((K, n, 3))
-    out_v = np.empty((K, n, 3))
+    # Law 7.8 is linear in the state: with X = [E; D] = X_ref - [q_meas; v] the command is
+    # u_k = U_k - G S_k + sum_d N_d S_(k-d), S = [q; v] the true state; everything known
+    # beforehand (hover, the reference terms, their delayed copies, the acceleration
+    # feed-forward, the noise) is U, computed for all steps at once. Delayed terms before the
+    # start hold the initial values (index clipped at 0), as a history buffer would.
+    Xref = np.concatenate([qref.reshape(K, -1), (vref if use_v else np.zeros_like(vref))
+                           .reshape(K, -1)], axis=1)
+    if noise is not None:                      # measured positions q + noise
+        Xref[:, :3 * n] -= noise.reshape(K, -1)
+    U = hover[None, :] + Xref @ G.T
+    kidx = np.arange(K)
+    for d, Nd in groups:
+        U -= Xref[np.maximum(kidx - d, 0)] @ Nd.T
+    if use_a:
+        U += (m[None, :, None] * aref).reshape(K, -1)
+    Ng = [(d, Nd) for d, Nd in groups if np.any(Nd)]
+    Gm = -G
+
+    S = np.empty((K, 6 * n))                   # true state per step: drones' q then v
+    out_q = S[:, :3 * n].reshape(K, n, 3)
+    out_v = S[:, 3 * n:].reshape(K, n, 3)
     out_u = np.empty((K, n, 3))
     out_un = np.empty((K, n))
     out_T = np.zeros((K, n))
     out_L = np.empty((K, n))
     out_pose = np.empty((K, 7))
-    buf = None
     u_app = None
     completed = True
     qpos = data.qpos
     sub = options.substeps
     badqacc = mujoco.mjtWarning.mjWARN_BADQACC
+    # without a floor every constraint row is a cable's length limit, its id the tendon's
+    only_cables = ground_z_m is None and np.array_equal(tid, np.arange(n))
+    ten_sl = slice(int(tid[0]), int(tid[0]) + n) if np.array_equal(np.diff(tid), np.ones(n - 1)) \
+        else tid
+    ten_length = data.ten_length
     CHECK = 50          # blow-up check every CHECK steps (NaN, MuJoCo's bad-acceleration warning)
     kk = K
     wall0 = time.perf_counter()
     for k in range(K):
-        q = out_q[k]
-        q[:] = q_view
-        v = out_v[k]
-        v[:] = v_view
+        out_q[k] = q_view
+        out_v[k] = v_view
         out_pose[k] = p_view
-        out_L[k] = data.ten_length[tid]
+        out_L[k] = ten_length[ten_sl]
         if k and data.nefc:
-            mask = data.efc_type == LIMIT_TENDON
-            out_T[k - 1, ten_of[data.efc_id[mask]]] = data.efc_force[mask]
-        qm = q if noise is None else q + noise[k]
-        E = qref[k] - qm
-        D = (vref[k] - v) if use_v else -v
-        X = np.concatenate((E.ravel(), D.ravel()))
-        if buf is None:
-            buf = np.tile(X, (H, 1))
-        buf[k % H] = X
-        u = hover + G @ X
-        for d, Nd in groups:
-            u -= Nd @ buf[(k - d) % H]
-        if use_a:
-            u += (m[:, None] * aref[k]).ravel()
+            if only_cables:
+                out_T[k - 1, data.efc_id] = data.efc_force
+            else:
+                mask = data.efc_type == LIMIT_TENDON
+                out_T[k - 1, ten_of[data.efc_id[mask]]] = data.efc_force[mask]
+        u = U[k] + Gm @ S[k]
+        for d, Nd in Ng:
+            u += Nd @ S[k - d if k >= d else 0]
         u = u.reshape(n, 3)
         if integral:
             u = u + np.einsum("iab,ib->ia", KI, I)
-            I = I + E * dt
-        un = np.sqrt((u * u).sum(axis=1))
+            I = I + (qref[k] - out_q[k] - (0.0 if noise is None else noise[k])) * dt
+        un = np.sqrt(np.einsum("ij,ij->i", u, u))
         out_un[k] = un
-        over = un > umax
-        if over.any():
+        if (un > umax).any():
+            over = un > umax
             u[over] *= (umax[over] / un[over])[:, None]
-        if u_app is None or lag == 0.0:
-            u_app = u
-        else:
-            u_app = u_app + lag * (u - u_app)
-        out_u[k] = u_app
-        f_view[:] = u_app
+        if lag != 0.0 and u_app is not None:
+            u = u_app + lag * (u - u_app)
+        u_app = u
+        out_u[k] = u
+        f_view[:] = u
         mujoco.mj_step(model, data, nstep=sub)
         if k % CHECK == CHECK - 1 or k == K - 1:
             if not np.isfinite(qpos).all() or data.warning[badqacc].number:
