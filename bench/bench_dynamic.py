@@ -147,20 +147,30 @@ def export_time(n_waypoints: int, feedforward: str) -> dict:
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
+        # warm-up (imports, figure machinery) outside the timed exports, both kinds
+        for dyn in (False, True):
+            system = make_mission(3, trajectory={"dynamic": dyn})
+            solver = fo.FormationSolver(system)
+            write_trajectories(system, fo.solve_mission(system, solver=solver),
+                               Path(tmp) / f"warm{dyn}", solver=solver,
+                               dynamic=dynamic_settings(system, inertia=plate_inertia(system),
+                                                        feedforward=feedforward) if dyn else None)
         for dyn in (False, True):
             system = make_mission(n_waypoints, trajectory={"dynamic": dyn})
             solver = fo.FormationSolver(system)
             mission = fo.solve_mission(system, solver=solver)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rep = write_trajectories(system, mission, Path(tmp) / str(dyn), solver=solver,
                                      dynamic=dynamic_settings(system, inertia=plate_inertia(system),
                                                               feedforward=feedforward)
                                      if dyn else None)
             out["dynamic" if dyn else "quasi_static"] = {
-                "export_s": time.perf_counter() - t0, "status": rep.status,
+                "export_s": time.perf_counter() - t0, "export_cpu_s": time.process_time() - c0,
+                "status": rep.status,
                 "timings_s": rep.timings_s, "min_distance_m": rep.min_distance_m,
                 "n_violations": rep.n_violations}
     out["ratio"] = out["dynamic"]["export_s"] / out["quasi_static"]["export_s"]
+    out["ratio_cpu"] = out["dynamic"]["export_cpu_s"] / out["quasi_static"]["export_cpu_s"]
     return out
 
 
@@ -244,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"export ({args.time_feedforward}), {args.waypoints} waypoints: quasi-static {tr['quasi_static']['export_s']:.2f} s"
               f" ({tr['quasi_static']['status']}), dynamic {tr['dynamic']['export_s']:.2f} s "
               f"({tr['dynamic']['status']}, dynamic step {tr['dynamic']['timings_s'].get('dynamic', 0):.2f} s)"
-              f": ratio {tr['ratio']:.2f} (target <= 2)")
+              f": ratio {tr['ratio']:.2f} (CPU {tr['quasi_static']['export_cpu_s']:.2f} / "
+              f"{tr['dynamic']['export_cpu_s']:.2f} s: {tr['ratio_cpu']:.2f}; target <= 2)")
         ok &= tr["ratio"] <= 2.0
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2, default=str))

@@ -48,6 +48,8 @@ DISTANCE_REFINE_M = 5e-4  # ... by more than this below the safe distance (or ha
 SETTLE_MAX_S = 8.0      # s; longest settling after the last waypoint
 SETTLE_TOL_M = 2e-5     # settled: reference within this of eq. 8.2 (m) and moving slower (m/s)
 KNOT_S = 0.2            # s; knot spacing of the least-squares spline through the references
+MIN_POINTS = 6          # fewest dynamic formations per segment (half the continuation's
+                        # intermediate points: the smooth motion needs only a low-degree fit)
 ACCEL_DEGREE = 7        # polynomial (in tau) through the formation path for the drone accelerations
 
 
@@ -426,7 +428,7 @@ def apply_dynamic(system: System, solver: FormationSolver, fits: list, opts,
     dyn = []
     for k, f in enumerate(fits):
         dyn.append(dynamic_segment(solver, f, shape, settings, np.random.default_rng(2000 + k),
-                                   min_points=opts.intermediate + 2,
+                                   min_points=max(MIN_POINTS, opts.intermediate // 2 + 2),
                                    opts_tol=(opts.distance_tol, opts.cable_tol)))
     step = largest_step_s(system.controller, settings.step_s)
     t, seg, tau = _grid(fits, step)

@@ -165,7 +165,10 @@ def reference_errors(system: System, t, velocities_mps, accels_mps2, forces_n,
             E[k] = Ainv @ (rhs[k] + u)
         return E.reshape(N, n, 3)
 
-    Ed = np.zeros((N, 3 * n))                               # E' (rest at t[0])
+    EE = np.zeros((N, 6 * n))                               # [E, E'] (rest at t[0])
+    EE[:, :3 * n] = E
+    E, Ed = EE[:, :3 * n], EE[:, 3 * n:]                    # views: one delayed look-up for both
+    CC = np.concatenate([Cp, Cd], axis=2)                   # (n, 3, 6n)
     if feedforward == "velocity":
         rhs = m3 * qdd.reshape(N, -1) + f.reshape(N, -1)
         ADi = np.linalg.inv(AD)
@@ -177,8 +180,7 @@ def reference_errors(system: System, t, velocities_mps, accels_mps2, forces_n,
         B = np.vstack([np.zeros((3 * n, 3 * n)), Mi])
 
     def w_at(k: int) -> np.ndarray:
-        return rhs[k] + (np.einsum("iab,ib->ia", Cp, _delayed(E, idx[k], fr[k]))
-                         + np.einsum("iab,ib->ia", Cd, _delayed(Ed, idx[k], fr[k]))).reshape(-1)
+        return rhs[k] + np.einsum("iab,ib->ia", CC, _delayed(EE, idx[k], fr[k])).reshape(-1)
 
     steps: dict[float, tuple] = {}
     hs = np.diff(t)

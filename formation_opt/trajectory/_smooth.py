@@ -20,11 +20,12 @@ from ..model import System
 from ._polynomial import REST_ORDER, PosePath, compose_law, hermite_pieces, law_derivatives
 
 SMOOTH_DEGREES = (3, 5, 7, 9)   # degrees in s tried for the internal forces, smoothest first
-NEAR_M = 0.02                  # m; samples this close to the safe distance are constrained
+NEAR_M = 0.005                 # m; samples this close to the safe distance are constrained
 PLAN_MARGIN_M = 0.0            # m; the smooth motion keeps every pair this far beyond d_s (the
                                # controller's lag eats up to ~1 mm of it in flight)
 RCOND = 1e-8                   # relative singular-value cut of the fits (fewer formations than
                                # coefficients: the rest stays zero, not round-off noise)
+SMOOTH_ENOUGH = 1.25           # a constrained fit this much rougher than the smoothest is fine
 ACCEPT_M = 1e-6                # m; a fit this close to the margin needs no constraint
 DENSE_PER_SEGMENT = 240         # dense samples in tau of the smooth motion (quintic spline)
 
@@ -145,9 +146,12 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
         # keep the safe distance: least squares to the solved internal forces subject to
         # every pair's distance at the dense samples (sequential linearisation, each step an
         # inequality-constrained linear least squares, see :func:`_lsi`)
-        # (each candidate basis; the smoothest result is kept)
+        # (the candidate bases smoothest first; the first whose result stays about as smooth
+        # as the smoothest unconstrained fit is taken, else the smoothest result)
         best = None
-        for _, _, deg_c, c, V, Vf, _, _ in cands:
+        order = sorted(cands, key=lambda c: c[1])
+        smooth_enough = SMOOTH_ENOUGH * order[0][1]
+        for _, _, deg_c, c, V, Vf, _, _ in order:
             x = _keep_distance(c, V[1:-1], (lam - base)[1:-1], Vf, R, Nb, l, pairs, ds,
                                lambda x, Vf=Vf: motion(x, Vf), tol_m)
             if x is None:
@@ -156,8 +160,11 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
             short = -float(margins(q).min())
             if Tn.min() <= 0 or short > tol_m:
                 continue
-            if best is None or accel(q) < best[0]:
-                best = (accel(q), q, F, deg_c, short)
+            a = accel(q)
+            if best is None or a < best[0]:
+                best = (a, q, F, deg_c, short)
+            if a <= smooth_enough:
+                break
         if best is None:
             return None
         _, q, F, deg, short = best
