@@ -40,3 +40,7 @@ mission:
     - {t: 6.0, position: [3, 0, 2.0], rpy_deg: [0, 8, 0]}
     - {t: 12.0, position: [3, 3, 2.0], rpy_deg: [8, 0, 45]}
     - {t: 18.0, position: [0, 3, 1.5], rpy_deg: [0, 0, 90]}
+trajectory:
+  dynamic: true           # dynamic formations and references that invert the controller (README,
+                          # "Dynamic references"); false: quasi-static eq. 8.2 references
+  max_speed: 1.0          # m/s: the segments stretch from 6 s to about 8-11 s

@@ -35,3 +35,6 @@ mission:
     - {t: 8.0,  position: [2.0, 1.0, 1.2], rpy_deg: [-10, 0, 30]}
     - {t: 12.0, position: [2.0, 2.0, 1.0], rpy_deg: [5, 5, 90]}
     - {t: 16.0, position: [1.0, 2.0, 1.0], rpy_deg: [0, 0, 60]}
+trajectory:
+  dynamic: true           # dynamic formations and references that invert the controller (README,
+                          # "Dynamic references"); false: quasi-static eq. 8.2 references
