@@ -53,7 +53,11 @@ def evaluate(dur: np.ndarray, coef: dict[str, np.ndarray], t: float, deriv: int 
 # --------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def plate(tmp_path_factory):
-    system = fo.load_system(DATA / "rigid_plate_4.yaml")
+    # the quasi-static export's contract (the bundled file flies dynamic references, which
+    # tests/test_dynamic.py checks; their settling tail lengthens the files)
+    raw = fo.read_yaml(DATA / "rigid_plate_4.yaml")
+    raw["trajectory"] = {**raw.get("trajectory", {}), "dynamic": False}
+    system = fo.system_from_dict(raw, source=str(DATA / "rigid_plate_4.yaml"))
     solver = fo.FormationSolver(system)
     mission = fo.solve_mission(system, solver=solver)
     assert mission.success

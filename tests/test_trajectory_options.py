@@ -15,6 +15,9 @@ from formation_opt.trajectory._options import parse_options
 from formation_opt.trajectory._output import write_trajectories
 
 PLATE = fo.read_yaml(DATA / "rigid_plate_4.yaml")
+PLATE.pop("trajectory", None)          # the options' own defaults (the bundled file sets dynamic)
+# the file's text without its trajectory section (the last one), for appending another
+PLATE_TEXT = (DATA / "rigid_plate_4.yaml").read_text().split("\ntrajectory:")[0] + "\n"
 
 
 def plate(trajectory=None, waypoints=None) -> fo.System:
@@ -106,7 +109,7 @@ def test_bad_options_raise_input_error(section, key, tmp_path):
 
 
 def test_huge_integer_in_the_yaml_file(tmp_path):
-    text = (DATA / "rigid_plate_4.yaml").read_text() + f"trajectory: {{rate_hz: {10**400}}}\n"
+    text = PLATE_TEXT + f"trajectory: {{rate_hz: {10**400}}}\n"
     (tmp_path / "m.yaml").write_text(text)
     with pytest.raises(fo.InputError) as exc:
         parse_options(fo.load_system(tmp_path / "m.yaml"))
@@ -115,7 +118,7 @@ def test_huge_integer_in_the_yaml_file(tmp_path):
 
 
 def test_yaml_file_section(tmp_path):
-    text = (DATA / "rigid_plate_4.yaml").read_text() + "trajectory: {shape: min_jerk, maxspeed: 1}\n"
+    text = PLATE_TEXT + "trajectory: {shape: min_jerk, maxspeed: 1}\n"
     (tmp_path / "m.yaml").write_text(text)
     with pytest.raises(fo.InputError, match="trajectory.maxspeed"):
         parse_options(fo.load_system(tmp_path / "m.yaml"))
