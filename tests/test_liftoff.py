@@ -67,3 +67,57 @@ def test_pd_pretension_keeps_the_payload_from_sliding():
     assert rep.swing_m < 0.005                     # 33 mm without the pre-tension
     assert rep.liftoff_s > plan.lift_s[0] - 1.0    # leaves the floor near the end of it
     assert rep.final_error_m < 0.01
+
+
+def _first_formation(name):
+    s = fo.load_system(DATA / f"{name}.yaml")
+    w = s.waypoints[0]
+    f = fo.FormationSolver(s, fo.SolverOptions(starts=4, seed=0)).solve(w.position_m, w.rotation)
+    return s, w, f
+
+
+def test_inverted_references_bring_the_cables_taut_without_a_snap():
+    """PD loop without feed-forward (drones lag their references by about kd/kp = 0.4 s).
+
+    Judged on the simulator's tension series, every control step, unfiltered: the
+    references from the inverted controller law keep the peak within 1.5 x the formation's
+    largest tension and no cable comes taut before its turn; the references that only follow
+    the planned motion (the baseline) snap two cables taut during the rise.
+    """
+    from formation_opt.liftoff import plan_liftoff, validate
+
+    s, w, f = _first_formation("point_mass_ch8")
+    args = (s, f.positions_m, f.references_m, w.position_m, w.rotation)
+    inv = plan_liftoff(*args)
+    base = plan_liftoff(*args, invert=False)
+    # hand derivation: at the fastest point of the rise (all drones together, no
+    # acceleration, neighbour terms cancel) law 7.8 with D = -q' holds the drone's speed v
+    # only if kp E = kd v, i.e. its reference leads it by kd/kp v
+    vz = np.gradient(inv.drones_m[:, 0, 2], inv.t_s)
+    k = int(np.argmax(vz))
+    assert inv.t_s[k] < 3.0                                   # during the rise
+    lead = inv.position_m[k, 0, 2] - inv.drones_m[k, 0, 2]
+    kz = s.controller.kd[0, 2, 2] / s.controller.kp[0, 2, 2]
+    assert lead == pytest.approx(kz * vz[k], rel=0.02)
+    slack = base.t_s < base.turn_s[:, 1].max()                 # until the pre-tension
+    np.testing.assert_allclose(base.position_m[slack], base.drones_m[slack], atol=1e-12)
+    r = validate(s, inv, f)
+    b = validate(s, base, f)
+    assert r.success, r.message
+    assert r.order_ok and r.peak_ratio_of_max <= 1.5 and r.excess_impulse_n_s == 0.0
+    assert np.all(np.array(r.taut_s) >= inv.turn_s[:, 0])
+    assert r.swing_m < 0.005 and r.final_error_m < 0.01
+    assert not b.success and not b.order_ok and b.peak_ratio_of_max > 5.0
+
+
+def test_rigid_plate_rests_on_its_footprint_and_lifts_level():
+    """Attachments above the centre of mass: the plate rests on its footprint, not on a
+    single sphere below the centre of mass (it used to tip over on the floor)."""
+    from formation_opt.liftoff import plan_liftoff, plan_setdown, validate
+
+    s, w, f = _first_formation("rigid_plate_4")
+    up = validate(s, plan_liftoff(s, f.positions_m, f.references_m, w.position_m, w.rotation), f)
+    assert up.success, up.message
+    assert up.tilt_deg < 0.5 and up.peak_ratio_of_max <= 1.5
+    down = validate(s, plan_setdown(s, f.positions_m, f.references_m, w.position_m, w.rotation), f)
+    assert down.success, down.message

@@ -1,4 +1,12 @@
-"""Planned lift-off / set-down references (see the package docstring)."""
+"""Planned lift-off / set-down: the drones' motion, and the references that fly it.
+
+The plan is first a motion of the drones (positions, velocities, accelerations) and of the
+cable forces on the payload; the references the drones are commanded then follow from the
+controller law inverted along that motion (:func:`formation_opt.trajectory.reference_errors`,
+docs/model.md "In motion"), so the drone itself, not only its reference, arrives at rest
+where its cable is exactly taut: a ``pd`` loop without feed-forward lags its reference by
+about ``kd/kp`` and would still be moving there.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import InputError
-from ..model import System, attachment_points, rpy_to_matrix
+from ..model import System, attachment_points, rpy_to_matrix, stiffness_matrix
 
 # min-snap rest-to-rest law s(tau) and its first two derivatives
 _S = np.array([0, 0, 0, 0, 35, -84, 70, -20], float)
+DELAY_EPS_S = 1e-4     # delays below this do not bound the grid step (as in the inversion)
+SETTLE_WARN_M = 0.005  # largest reference change blended out at the end
 
 
 def _law(tau: np.ndarray):
@@ -30,6 +40,7 @@ class LiftPlan:
     ----------
     t_s : ndarray, shape (N,)
     position_m, velocity_mps, accel_mps2 : ndarray, shape (N, n, 3)
+        The references the drones are commanded.
     ground_payload_m : ndarray, shape (3,)
         Payload centre of mass resting on the floor.
     ground_quat : ndarray, shape (4,)
@@ -43,6 +54,14 @@ class LiftPlan:
         Start and end of the rigid lift (or lowering).
     kind : str
         "liftoff" or "setdown".
+    drones_m : ndarray, shape (N, n, 3)
+        The planned drone motion (equal to ``position_m`` when not ``inverted``).
+    forces_n : ndarray, shape (N, n, 3)
+        The planned cable forces on the payload ``f_i`` (zero while slack).
+    turn_s : ndarray, shape (n, 2)
+        Per drone, the start and end of its tightening (set-down: slackening) move.
+    inverted : bool
+        The references come from the controller law inverted along ``drones_m``.
     """
 
     t_s: np.ndarray
@@ -55,6 +74,10 @@ class LiftPlan:
     taut_at_s: np.ndarray
     lift_s: tuple
     kind: str
+    drones_m: np.ndarray | None = None
+    forces_n: np.ndarray | None = None
+    turn_s: np.ndarray | None = None
+    inverted: bool = False
 
 
 def _ground_pose(system: System, payload_m, rotation, ground_z_m: float, contact_m: float):
@@ -69,10 +92,41 @@ def _ground_pose(system: System, payload_m, rotation, ground_z_m: float, contact
     return pg, Rg, np.array([np.cos(half), 0.0, 0.0, np.sin(half)])
 
 
+def _grid_step(system: System, rate_hz: float) -> float:
+    d = np.asarray(system.controller.delay_s, float)
+    d = d[d >= DELAY_EPS_S]
+    return float(min(1.0 / rate_hz, d.min())) if d.size else 1.0 / rate_hz
+
+
+def _fly(system: System, t, q, qd, qdd, f, invert: bool):
+    """References ``(position, velocity, acceleration)`` that fly the motion ``q`` with forces ``f``.
+
+    ``invert``: the controller law inverted along the motion (the drone follows ``q``);
+    otherwise the static eq. 8.2 offsets of ``f`` only (the reference follows ``q``, the drone
+    lags it while it moves).
+    """
+    from ..trajectory import reference_errors
+
+    N, n = q.shape[:2]
+    if system.controller.model == "integral":
+        E = np.zeros_like(q)
+    elif invert:
+        ff = system.controller.feedforward or "none"
+        E = reference_errors(system, t, qd, qdd, f, ff)
+    else:
+        L = stiffness_matrix(system.controller)
+        E = np.linalg.solve(L, f.reshape(N, -1).T).T.reshape(N, n, 3)
+    h = t[1] - t[0]
+    Ed = np.gradient(E, h, axis=0)
+    Edd = np.gradient(Ed, h, axis=0)
+    return q + E, qd + Ed, qdd + Edd
+
+
 def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
                  ground_z_m: float = 0.0, contact_m: float = 0.01, slack_m: float = 0.03,
                  rise_s: float = 3.0, tighten_s: float = 1.5, lift_s: float = 4.0,
-                 pretension_s: float = 3.0, rate_hz: float = 100.0) -> LiftPlan:
+                 pretension_s: float = 3.0, settle_s: float = 2.0, rate_hz: float = 100.0,
+                 invert: bool = True, _reverse: bool = False) -> LiftPlan:
     """Lift-off references ending at the first formation.
 
     Parameters
@@ -90,12 +144,24 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         Durations of the rise, of each drone's tightening, and of the lift.
     pretension_s : float
         ``pd`` controllers: time to pre-tension the cables on the floor before the lift.
+    settle_s : float
+        Rest at the end, while the references settle to the end's eq. 8.2 offsets (what is
+        left after it, at most :data:`SETTLE_WARN_M`, is blended out over it).
     rate_hz : float
+        Sample rate of the plan (the step is at most the smallest controller delay).
+    invert : bool
+        Invert the controller law along the planned motion (default). False: the references
+        are the planned motion plus the static eq. 8.2 offsets (the drones lag them).
 
     Returns
     -------
     LiftPlan
     """
+    for name, v in (("slack_m", slack_m), ("rise_s", rise_s), ("tighten_s", tighten_s),
+                    ("lift_s", lift_s), ("pretension_s", pretension_s), ("settle_s", settle_s),
+                    ("rate_hz", rate_hz)):
+        if not np.isfinite(v) or v < 0 or (v == 0 and name not in ("pretension_s", "settle_s")):
+            raise InputError(f"expected a positive number, got {v!r}", key=f"liftoff.{name}")
     q_wp = np.asarray(drones_m, float)
     ref_wp = np.asarray(references_m, float)
     n = system.n
@@ -104,8 +170,9 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
                                   contact_m)
     p_wp = attachment_points(system, payload_m, rotation)
     c = q_wp - p_wp                                      # cable vectors of the formation
+    Rrel = Rg @ np.asarray(rotation, float).T
     p_g = attachment_points(system, pg, Rg)
-    q_taut = p_g + c @ (Rg @ np.asarray(rotation, float).T).T   # taut, payload on the floor
+    q_taut = p_g + c @ Rrel.T                            # taut, payload on the floor
     if np.any(q_taut[:, 2] <= ground_z_m + 0.05):
         raise InputError("the first formation's cables are too flat to lift the payload off "
                          "the floor", key="liftoff")
@@ -115,29 +182,31 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     z_just = p_g[:, 2] + np.sqrt(np.maximum((L - slack_m) ** 2 - horiz ** 2, 0.0))
     below = q_taut.copy()
     below[:, 2] = np.minimum(z_just, q_taut[:, 2] - 1e-3)
-    # segments per drone: (t0, T, from, to); references equal positions until the lift
+    # the formation's cable forces on the payload, from eq. 8.2 (integral: not needed)
+    if system.controller.model == "integral":
+        f_wp = np.zeros((n, 3))
+    else:
+        f_wp = (stiffness_matrix(system.controller) @ (ref_wp - q_wp).ravel()).reshape(n, 3)
+    f_g = f_wp @ Rrel.T
+    # segments per drone: (t0, T, from, to)
     t_tight0 = rise_s
     taut_at = t_tight0 + tighten_s * (np.arange(n) + 1)
     t_pre0 = t_tight0 + tighten_s * n
-    # pd loop: pre-tension on the floor first. The references move by the formation's eq. 8.2
-    # offsets while the drones stay put, so every cable pulls a growing fraction of its
-    # formation force: the horizontal pulls stay balanced (no sliding on the floor) and the
-    # vertical ones take the weight off the floor. An integral loop has no offsets: no pause.
+    # pd loop: pre-tension on the floor first, the drones staying put while the cable forces
+    # grow to the formation's (balanced horizontal pulls: no sliding on the floor; the
+    # vertical ones take the weight off the floor). An integral loop needs no pause.
     pre = pretension_s if system.controller.model == "pd" else 0.0
     t_lift0 = t_pre0 + pre
     total = t_lift0 + lift_s
-    t = np.arange(0.0, total + 0.5 / rate_hz, 1.0 / rate_hz)
+    h = _grid_step(system, rate_hz)
+    t = np.arange(0.0, total + 0.5 * h, h)
     pos = np.empty((len(t), n, 3))
     vel = np.zeros_like(pos)
     acc = np.zeros_like(pos)
-    Rrel = Rg @ np.asarray(rotation, float).T
-    ref_g = q_taut + (ref_wp - q_wp) @ Rrel.T if pre > 0 else q_taut   # pre-tensioned refs
     for i in range(n):
         moves = [(0.0, rise_s, start[i], below[i]),
-                 (taut_at[i] - tighten_s, tighten_s, below[i], q_taut[i])]
-        if pre > 0:
-            moves.append((t_pre0, pre, q_taut[i], ref_g[i]))
-        moves.append((t_lift0, lift_s, ref_g[i], ref_wp[i]))
+                 (taut_at[i] - tighten_s, tighten_s, below[i], q_taut[i]),
+                 (t_lift0, lift_s, q_taut[i], q_wp[i])]
         pos[:, i] = start[i]
         for t0, T, a, b in moves:
             tau = (t - t0) / T
@@ -147,18 +216,55 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
             inside = (tau > 0) & (tau < 1)
             vel[inside, i] = (ds[inside, None] / T) * (b - a)
             acc[inside, i] = (dds[inside, None] / T ** 2) * (b - a)
-    return LiftPlan(t, pos, vel, acc, pg, quat_g, start, taut_at, (t_lift0, total), "liftoff")
+    # cable forces: zero while slack, growing during the pre-tension (pd) or at the start of
+    # the lift, then the formation's scaled by the payload's vertical acceleration
+    s_pre = _law((t - t_pre0) / pre)[0] if pre > 0 else (t >= t_lift0).astype(float)
+    s_lift, _, dds_lift = _law((t - t_lift0) / lift_s)
+    a_z = dds_lift / lift_s ** 2 * (q_wp - q_taut)[:, 2].mean()
+    grow = s_pre if pre > 0 else s_lift
+    force = grow[:, None, None] * (f_g + s_lift[:, None, None] * (f_wp - f_g))
+    force *= (1.0 + a_z / system.gravity)[:, None, None]
+    kind = "liftoff"
+    turn = np.stack([taut_at - tighten_s, taut_at], axis=1)
+    lift = (t_lift0, total)
+    if _reverse:    # set-down: the same motion played backwards
+        pos, vel, acc, force = pos[::-1].copy(), -vel[::-1], acc[::-1].copy(), force[::-1].copy()
+        taut_at = total - taut_at
+        turn = total - turn[:, ::-1]
+        lift = (0.0, total - t_lift0)
+        kind = "setdown"
+    # rest at the end while the references settle (the inversion's delayed terms and
+    # filters converge to eq. 8.2 geometrically, not at once)
+    k_tail = int(round(settle_s / h))
+    if k_tail:
+        t = np.concatenate([t, t[-1] + h * np.arange(1, k_tail + 1)])
+        rest = lambda a, zero=False: np.concatenate(  # noqa: E731
+            [a, np.repeat(np.zeros_like(a[-1:]) if zero else a[-1:], k_tail, axis=0)])
+        pos, vel, acc, force = rest(pos), rest(vel, True), rest(acc, True), rest(force)
+    rp, rv, ra = _fly(system, t, pos, vel, acc, force, invert)
+    if k_tail and system.controller.model == "pd":
+        # the exact end: the static offsets of the end's forces; blend out what is left
+        L = stiffness_matrix(system.controller)
+        E_end = np.linalg.solve(L, force[-1].ravel()).reshape(n, 3)
+        miss = pos[-1] + E_end - rp[-1]
+        if np.abs(miss).max() > SETTLE_WARN_M:
+            raise InputError(f"the references do not settle within {settle_s:g} s (left "
+                             f"{1e3 * np.abs(miss).max():.2f} mm): raise liftoff.settle_s",
+                             key="liftoff.settle_s")
+        tau = (t - (t[-1] - settle_s)) / settle_s
+        s, ds, dds = _law(tau)
+        rp = rp + s[:, None, None] * miss
+        rv = rv + (ds / settle_s)[:, None, None] * miss
+        ra = ra + (dds / settle_s ** 2)[:, None, None] * miss
+    return LiftPlan(t, rp, rv, ra, pg, quat_g, pos[0].copy(), taut_at, lift, kind,
+                    drones_m=pos, forces_n=force, turn_s=turn, inverted=invert)
 
 
 def plan_setdown(system: System, drones_m, references_m, payload_m, rotation, **kw) -> LiftPlan:
-    """Set-down references from the last formation: the lift-off played backwards.
+    """Set-down references from the last formation: the lift-off's motion played backwards.
 
-    The times are mirrored (the lowering comes first, then the drones slacken one after the
-    other in reverse order, then they descend to the floor); velocities change sign.
+    The lowering comes first, then the drones slacken one after the other in reverse order,
+    then they descend to the floor. The references are computed forward in time from the
+    reversed motion (the controller's response is not time-reversible).
     """
-    up = plan_liftoff(system, drones_m, references_m, payload_m, rotation, **kw)
-    T = up.t_s[-1]
-    return LiftPlan(up.t_s, up.position_m[::-1].copy(), -up.velocity_mps[::-1].copy(),
-                    up.accel_mps2[::-1].copy(), up.ground_payload_m, up.ground_quat,
-                    up.position_m[-1].copy(), T - up.taut_at_s,
-                    (0.0, T - up.lift_s[0]), "setdown")
+    return plan_liftoff(system, drones_m, references_m, payload_m, rotation, _reverse=True, **kw)

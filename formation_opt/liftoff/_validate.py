@@ -12,7 +12,6 @@ from ._plan import LiftPlan
 
 TAUT_N = 1e-3          # a cable carrying more than this is taut
 OFF_GROUND_M = 1e-3    # the payload has left the floor when its contact is this high
-START_S = 0.05         # start transient excluded from the peak tension
 
 
 @dataclass(eq=False)
@@ -36,6 +35,10 @@ class LiftReport:
         Per cable: the largest simulated tension and the formation's.
     peak_tension_ratio : float
         Largest ``peak / formation`` over the cables.
+    peak_ratio_of_max : float
+        Largest simulated tension of any cable (every control step of the simulator's tension
+        series, unfiltered) over the formation's largest tension: the accepted measure
+        (``<= peak_limit``).
     max_tension_rate_n_per_s : float
         Largest tension rate (how sudden the cables come taut).
     swing_m : float
@@ -44,6 +47,16 @@ class LiftReport:
         Largest tilt of the payload from level once airborne.
     final_error_m : float
         Payload position error at the end.
+    peak_t_s : float
+        When the peak tension occurred.
+    excess_impulse_n_s : float
+        Largest, over the cables, time integral of the tension above 1.5 x its formation
+        tension (a snap shows here even when it lasts one step).
+    order_ok : bool
+        Lift-off: every cable came taut, none before its tightening move started. Set-down:
+        every cable went slack, none while the payload was in the air.
+    late_s : float
+        Set-down: longest a cable stayed taut past the end of its slackening move.
     """
 
     success: bool
@@ -59,11 +72,19 @@ class LiftReport:
     swing_m: float = float("nan")
     tilt_deg: float = float("nan")
     final_error_m: float = float("nan")
+    peak_ratio_of_max: float = float("nan")
+    peak_t_s: float = float("nan")
+    excess_impulse_n_s: float = float("nan")
+    order_ok: bool = False
+    late_s: float = 0.0
 
 
 def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_drones_m,
-               thrust_n, tension_n):
-    """The simulator's References for a plan (payload planned on the floor, then in the air)."""
+               thrust_n, tension_n, preroll_s: float = 0.0):
+    """The simulator's References for a plan (payload planned on the floor, then in the air).
+
+    ``preroll_s``: the first reference is held this long before the plan starts.
+    """
     from ..simulation import References
 
     t0, t1 = plan.lift_s
@@ -75,8 +96,14 @@ def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_dron
     pq = np.stack([a[1], a[1], b[1], b[1]])
     hover = system.masses_kg[:, None] * system.gravity * np.array([0.0, 0.0, 1.0])
     start_thrust = hover if plan.kind == "liftoff" else np.asarray(thrust_n, float)
-    return References(names=tuple(system.names), t_s=plan.t_s, position_m=plan.position_m,
-                      velocity_mps=plan.velocity_mps, accel_mps2=plan.accel_mps2,
+    ts, pos, vel, acc = plan.t_s, plan.position_m, plan.velocity_mps, plan.accel_mps2
+    if preroll_s > 0:
+        ts = np.concatenate([[ts[0] - preroll_s], ts])
+        pos = np.concatenate([pos[:1], pos])
+        vel = np.concatenate([np.zeros_like(vel[:1]), vel])
+        acc = np.concatenate([np.zeros_like(acc[:1]), acc])
+    return References(names=tuple(system.names), t_s=ts, position_m=pos,
+                      velocity_mps=vel, accel_mps2=acc,
                       payload_t_s=pt, payload_position_m=pp, payload_quat=pq,
                       start_drones_m=plan.start_drones_m, final_drones_m=plan.position_m[-1],
                       start_payload_m=a[0], final_payload_m=b[0], start_payload_quat=a[1],
@@ -85,8 +112,8 @@ def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_dron
 
 
 def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
-             rate_hz: float = 500.0, peak_limit: float = 2.0, ground_z_m: float = 0.0
-             ) -> LiftReport:
+             rate_hz: float = 500.0, peak_limit: float = 1.5, ground_z_m: float = 0.0,
+             preroll_s: float | None = None) -> LiftReport:
     """Fly ``plan`` in MuJoCo with a floor and measure the lift-off (or set-down).
 
     Parameters
@@ -98,7 +125,13 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     hold_s, rate_hz : float
         Time held at the end; control rate.
     peak_limit : float
-        Largest accepted ratio of peak to formation tension.
+        Largest accepted ratio of the peak tension to the formation's largest.
+    preroll_s : float, optional
+        The flight starts this long before the plan, holding its first reference, and is
+        measured from the plan's start on. Default: 1 s for a set-down (it starts in the air
+        with the cables exactly at their length: MuJoCo's soft cable limit engages during the
+        first steps with a spike of its own, the simulator's start and not the manoeuvre;
+        docs/simulation.md), 0 for a lift-off (slack cables on the floor, nothing to settle).
 
     Returns
     -------
@@ -108,15 +141,18 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     from ..simulation import SimOptions, simulate
 
     air_q = matrix_to_quat(formation.rotation)
+    if preroll_s is None:
+        preroll_s = 1.0 if plan.kind == "setdown" else 0.0
     refs = references(system, plan, formation.position_m, air_q, formation.positions_m,
-                      formation.thrusts_n, formation.tensions_n)
+                      formation.thrusts_n, formation.tensions_n, preroll_s)
     p0, q0 = (plan.ground_payload_m, plan.ground_quat) if plan.kind == "liftoff" else \
         (formation.position_m, air_q)
     d0 = plan.start_drones_m if plan.kind == "liftoff" else formation.positions_m
     run = simulate(system, refs, SimOptions(rate_hz=rate_hz, hold_s=hold_s),
                    initial_drones_m=d0, initial_payload_m=p0, initial_payload_quat=q0,
                    ground_z_m=ground_z_m)
-    t, T, pay = run.t_s, run.tension_n, run.payload_m
+    w = run.t_s >= plan.t_s[0] - 0.5 / rate_hz                # from the plan's start on
+    t, T, pay, pquat = run.t_s[w], run.tension_n[w], run.payload_m[w], run.payload_quat[w]
     taut = T > TAUT_N
     if plan.kind == "liftoff":
         t_taut = [float(t[np.argmax(taut[:, i])]) if taut[:, i].any() else float("nan")
@@ -135,25 +171,51 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     t_off = float(t[k_off])
     plan_xy = plan.ground_payload_m[:2]
     swing = float(np.max(np.linalg.norm(pay[sl, :2] - plan_xy, axis=1)))
-    zb = np.array([quat_to_matrix(qq)[:, 2] for qq in run.payload_quat[sl]])
+    zb = np.array([quat_to_matrix(qq)[:, 2] for qq in pquat[sl]])
     tilt = float(np.degrees(np.arccos(np.clip(zb[:, 2], -1, 1))).max()) \
         if not system.payload.is_point_mass else 0.0     # a point mass has no attitude
-    # the first START_S: MuJoCo's soft cable limit engaging on a start exactly at the cable's
-    # length (a one-step blip of the simulator, see docs/simulation.md), not the manoeuvre
-    k0 = min(int(START_S * rate_hz), len(t) - 2)
-    peak = T[k0:].max(axis=0)
+    # every sample of the simulator's tension series (the tendon-limit constraint force at
+    # each control step, no filtering): a cable snapping taut shows as a one-step spike
+    peak = T.max(axis=0)
     ten = np.asarray(formation.tensions_n, float)
     ratio = float(np.max(peak / np.maximum(ten, 1e-9)))
-    rate = float(np.max(np.abs(np.diff(T[k0:], axis=0))) * rate_hz)
+    ratio_max = float(peak.max() / max(float(ten.max()), 1e-9))
+    k_peak = int(np.argmax(T.max(axis=1)))
+    rate = float(np.max(np.abs(np.diff(T, axis=0))) * rate_hz) if len(t) > 1 else 0.0
+    impulse = float(np.max(np.sum(np.maximum(T - ten[None, :] * 1.5, 0.0), axis=0)) / rate_hz)
+    # no cable before its turn. Lift-off: taut not before its tightening move starts.
+    # Set-down: slack not before the payload is on the floor (a cable slackening in the air
+    # drops or tilts it) and slack at the end; a cable may go slack before its move (the
+    # plan brings its tension to zero on the floor first) or stay taut into it (an integral
+    # loop sheds its integrated force only as the drone moves away): reported as ``late_s``
+    turn = plan.turn_s if plan.turn_s is not None else np.stack(
+        [plan.taut_at_s - 1.0, plan.taut_at_s], axis=1)
+    if plan.kind == "liftoff":
+        early = [i for i in range(system.n)
+                 if not np.isfinite(t_taut[i]) or t_taut[i] < turn[i, 0] - 1e-9]
+        late = 0.0
+    else:
+        early = [i for i in range(system.n)
+                 if not np.isfinite(t_taut[i]) or t_taut[i] < t_off - 1e-9 or taut[-1, i]]
+        late = float(max(0.0, max(t_taut[i] - turn[i, 1] for i in range(system.n))))
     end = formation.position_m if plan.kind == "liftoff" else plan.ground_payload_m
     final_err = float(np.linalg.norm(pay[-1] - end))
-    order_ok = all(np.isfinite(t_taut))
-    ok = run.completed and order_ok and bool(air.any()) and ratio <= peak_limit
+    order_ok = not early
+    ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit
     msg = (f"{plan.kind}: cables taut at {', '.join(f'{x:.2f}' for x in t_taut)} s (planned "
            f"{', '.join(f'{x:.2f}' for x in plan.taut_at_s)} s); payload "
            f"{'left' if plan.kind == 'liftoff' else 'reached'} the floor at {t_off:.2f} s; peak "
-           f"tension {ratio:.2f} x the formation's; swing {1e3 * swing:.1f} mm, tilt "
+           f"tension {peak.max():.3f} N at {t[k_peak]:.3f} s = {ratio_max:.2f} x the formation's "
+           f"largest ({ratio:.2f} x per cable); swing {1e3 * swing:.1f} mm, tilt "
            f"{tilt:.2f} deg; final error {1e3 * final_err:.1f} mm")
+    if early:
+        msg += (f"; cable(s) {', '.join(system.names[i] for i in early)} "
+                f"{'taut before their turn' if plan.kind == 'liftoff' else 'slack in the air or taut at the end'}")
+    if late > 0:
+        msg += f"; a cable stayed taut {late:.2f} s past the end of its slackening move"
+    if not run.completed:
+        msg += "; the simulation blew up"
     return LiftReport(ok, Status.VERIFIED if ok else Status.VERIFICATION_FAILED, msg, t_taut,
                       [float(x) for x in plan.taut_at_s], t_off, peak.tolist(), ten.tolist(),
-                      ratio, rate, swing, tilt, final_err)
+                      ratio, rate, swing, tilt, final_err, ratio_max, float(t[k_peak]), impulse,
+                      order_ok, late)

@@ -49,9 +49,9 @@ def build_mjcf(system: System, drones_m: np.ndarray, payload_m: np.ndarray,
         Time constant of the cable-limit constraint (MuJoCo ``solreflimit``); default twice
         the time step, the stiffest MuJoCo recommends.
     ground_z_m : float, optional
-        Adds a floor (a plane at this height) and contact spheres of ``contact_radius_m`` at
-        the payload's centre of mass and at every attachment, so the payload can rest on the
-        ground (lift-off and set-down). The drones still have no geoms.
+        Adds a floor (a plane at this height) and contact spheres of ``contact_radius_m``
+        below the payload's centre of mass and every attachment, at the lowest of their
+        heights (payload frame), so the payload can rest on the ground (lift-off and set-down). The drones still have no geoms.
 
     Returns
     -------
@@ -72,7 +72,11 @@ def build_mjcf(system: System, drones_m: np.ndarray, payload_m: np.ndarray,
     if ground_z_m is not None:   # contact only between the floor and the payload's spheres
         floor = (f'    <geom name="floor" type="plane" pos="0 0 {ground_z_m:.12g}" size="0 0 1" '
                  f'friction="1 0.005 0.0001"/>\n')
-        pts = [np.zeros(3)] + [np.asarray(r, float) for r in pl.attachments_m]
+        # the footprint: below the centre of mass and every attachment, all at the lowest
+        # height (attachments above the centre of mass would leave it balancing on one sphere)
+        low = min(0.0, min(float(r[2]) for r in pl.attachments_m))
+        pts = [np.array([0.0, 0.0, low])] + [np.array([r[0], r[1], low], float)
+                                             for r in pl.attachments_m]
         sites += "".join(f'\n      <geom name="contact{k}" type="sphere" size="{contact_radius_m:.6g}" '
                          f'pos="{_v(pt)}" mass="0"/>' for k, pt in enumerate(pts))
     drones = "\n".join(

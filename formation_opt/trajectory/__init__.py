@@ -16,9 +16,10 @@ from ._output import (
     stale_trajectory_outputs,
     write_trajectories,
 )
+from ._references import reference_errors
 
 __all__ = [
     "TrajectoryOptions", "parse_options", "TrajectoryReport", "write_trajectories",
     "stale_trajectory_outputs", "planned_files", "sample", "read_crazyswarm", "write_crazyswarm",
-    "DynamicSettings", "dynamic_settings", "check_dynamic_inputs",
+    "DynamicSettings", "dynamic_settings", "check_dynamic_inputs", "reference_errors",
 ]
