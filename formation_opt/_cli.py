@@ -66,6 +66,7 @@ def run_solve(args: argparse.Namespace) -> int:
 
         check_dynamic_inputs(system)
     export = _export_request(args, system)  # bad --export / export: refused before solving
+    lift = _liftoff_request(args, system)   # bad liftoff: section refused before solving
     simulate = bool(getattr(args, "simulate", False))
     if simulate:
         from .model import check_payload_inertia
@@ -76,7 +77,8 @@ def run_solve(args: argparse.Namespace) -> int:
     with OutputSet(args.outdir, "-o/--outdir", command="solve",
                    inputs=[(path, "the mission file")]) as out:
         if topts is not None:
-            out.check_targets(list(FORMATION_FILES) + planned_files(system, topts))
+            out.check_targets(list(FORMATION_FILES) + planned_files(system, topts)
+                              + (["liftoff.json"] if lift is not None else []))
         else:
             out.check_targets(FORMATION_FILES)
         if out.recovered and not quiet:
@@ -98,6 +100,11 @@ def run_solve(args: argparse.Namespace) -> int:
         solver.on_solve = None
         if traj_report is not None:
             extra["trajectory"] = traj_report.to_dict()
+        if lift is not None and traj_report is not None and traj_report.success:
+            from .liftoff import add_to_outputs   # rewrites the staged flyable files
+
+            extra["liftoff"] = add_to_outputs(system, mission, out.staging, lift)
+            out.stage("liftoff.json")
         margins = margin_summary(system, mission,
                                  traj_report.thrust_fraction if traj_report is not None else None)
         extra["thrust_margins"] = margins
@@ -132,6 +139,10 @@ def run_solve(args: argparse.Namespace) -> int:
             print(f"trajectory: {traj_report.message}")
             for w in traj_report.warnings:
                 print(f"warning: {w}")
+        if "liftoff" in extra:
+            from .liftoff import report_line
+
+            print(report_line(extra["liftoff"]))
         if sim is not None:
             print(f"simulation: {sim['message']}")
         if exported is not None:
@@ -149,6 +160,11 @@ def run_solve(args: argparse.Namespace) -> int:
         return 1
     if traj_report is not None and not traj_report.success:
         print(f"trajectory: {traj_report.status.value}: {traj_report.message}", file=sys.stderr)
+        return 1
+    if "liftoff" in extra and not extra["liftoff"]["success"]:
+        for kind in ("liftoff", "setdown"):
+            if extra["liftoff"].get(kind) and not extra["liftoff"][kind]["success"]:
+                print(f"{kind}: {extra['liftoff'][kind]['message']}", file=sys.stderr)
         return 1
     return 0
 
@@ -203,6 +219,14 @@ def _export_request(args: argparse.Namespace, system):
     if args.no_trajectory:
         raise InputError("--export needs the trajectory (drop --no-trajectory)", key="--export")
     return parse_formats(args.export, "--export"), opts
+
+
+def _liftoff_request(args: argparse.Namespace, system):
+    """The mission's ``liftoff:`` options when enabled (validated early), else None."""
+    from .liftoff import parse_liftoff
+
+    opts = parse_liftoff(system.extra.get("liftoff"), system.source)
+    return opts if opts.enabled and not args.no_trajectory else None
 
 
 def failure_lines(system, mission) -> list[str]:

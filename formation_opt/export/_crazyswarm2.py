@@ -92,6 +92,10 @@ def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None) -
     polys = {name: read_crazyswarm(p) for name, p in src.items()}
     match = check_against_samples(run, polys)
     wt = np.asarray(run.summary.get("trajectory", {}).get("waypoint_times_s") or [], float)
+    lift = run.summary.get("liftoff") if isinstance(run.summary.get("liftoff"), dict) else None
+    if lift and lift.get("enabled"):   # one clock from the lift-off: shift, add its rests
+        wt = np.concatenate([wt + float(lift["mission_offset_s"]),
+                             np.asarray(lift.get("rest_s") or [], float)])
     parts = split(polys, opts.max_pieces, wt - run.t_s[0] if wt.size else None)
     outdir = Path(dest) if dest is not None else run.outdir   # where the files are written
     pdir = outdir / "crazyswarm" / "parts"
@@ -113,12 +117,18 @@ def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None) -
         p.unlink()
     first = {n: [float(v) for v in (*run.position_m[0, i], run.yaw_rad[0, i])]
              for i, n in enumerate(run.names)}
-    initial = {n: [first[n][0], first[n][1], opts.ground_z_m] for n in run.names}
+    from_floor = bool(lift and lift.get("enabled"))
+    to_floor = bool(from_floor and lift.get("setdown_s"))
+    # with the lift-off the first reference is the drone on the floor: no take-off
+    initial = {n: ([first[n][0], first[n][1], first[n][2]] if from_floor else
+                   [first[n][0], first[n][1], opts.ground_z_m]) for n in run.names}
     plan = {"drones": list(run.names), "duration_s": round(float(run.t_s[-1] - run.t_s[0]), 9),
             "max_pieces": opts.max_pieces, "first": first, "initial_position": initial,
             "takeoff_duration_s": opts.takeoff_duration_s, "goto_duration_s": opts.goto_duration_s,
             "settle_s": opts.settle_s, "land_height_m": opts.ground_z_m + opts.land_height_m,
             "land_duration_s": opts.land_duration_s, "parts": plan_parts}
+    if from_floor:
+        plan.update(from_floor=True, to_floor=to_floor, floor_z_m=float(lift["ground_z_m"]))
     files.append(atomic_write_json(outdir / "crazyswarm" / "uploads.json", plan))
     files.append(atomic_write_text(outdir / "crazyswarm" / "crazyflies.yaml",
                                    _yaml_fragment(run, opts, initial)))
@@ -128,7 +138,7 @@ def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None) -
     if not opts.uris:
         warn.append("crazyswarm: no URIs given (export.crazyswarm.uris): fill in the uri: lines "
                     "of crazyswarm/crazyflies.yaml")
-    low = [n for n in run.names if first[n][2] - opts.ground_z_m < 0.2]
+    low = [] if from_floor else [n for n in run.names if first[n][2] - opts.ground_z_m < 0.2]
     if low:
         warn.append(f"crazyswarm: first reference less than 0.2 m above the floor for "
                     f"{', '.join(low)}")

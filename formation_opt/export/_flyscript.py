@@ -3,7 +3,8 @@
 The script is self-contained: the upload plan is embedded as a Python literal, the part files
 are read relative to the script. It only uses the Crazyswarm2 Python API
 (``crazyflie_py.Crazyswarm``, ``uav_trajectory.Trajectory.loadcsv``, ``Crazyflie.takeoff``,
-``goTo``, ``uploadTrajectory``, ``CrazyflieServer.startTrajectory`` and ``land``).
+``goTo``, ``uploadTrajectory``, ``CrazyflieServer.startTrajectory`` and ``land``). With the
+mission's ``liftoff:`` enabled the plan starts on the floor: no take-off and no go-to.
 """
 
 from __future__ import annotations
@@ -18,11 +19,7 @@ TEMPLATE = '''#!/usr/bin/env python3
 2. Place each drone at its initial position, cables attached, payload below the formation.
 3. `python3 fly_crazyswarm2.py` (`--timescale 2` flies everything twice as slowly).
 
-Sequence: upload the first part(s); each drone takes off straight up to the height of its
-first reference; all go to their first reference and wait {settle:g} s for the payload to stop
-swinging; the parts start on time with relative=False (absolute coordinates; part k + 1 is
-uploaded while part k flies, into the memory part k - 1 used); hold the last reference for
-1 s; land straight down.
+{sequence}
 """
 
 import argparse
@@ -71,13 +68,14 @@ def main(argv=None):
     for k in range(min(2, n_parts)):
         upload(k)
 
-    for name, cf in cfs.items():
-        cf.takeoff(targetHeight=PLAN["first"][name][2], duration=PLAN["takeoff_duration_s"])
-    time_helper.sleep(PLAN["takeoff_duration_s"] + 0.5)
-    for name, cf in cfs.items():
-        x, y, z, yaw = PLAN["first"][name]
-        cf.goTo([x, y, z], yaw, PLAN["goto_duration_s"])
-    time_helper.sleep(PLAN["goto_duration_s"] + PLAN["settle_s"])
+    if not PLAN.get("from_floor"):   # with the planned lift-off the first part starts on the floor
+        for name, cf in cfs.items():
+            cf.takeoff(targetHeight=PLAN["first"][name][2], duration=PLAN["takeoff_duration_s"])
+        time_helper.sleep(PLAN["takeoff_duration_s"] + 0.5)
+        for name, cf in cfs.items():
+            x, y, z, yaw = PLAN["first"][name]
+            cf.goTo([x, y, z], yaw, PLAN["goto_duration_s"])
+        time_helper.sleep(PLAN["goto_duration_s"] + PLAN["settle_s"])
 
     t0 = time_helper.time()
     for k, part in enumerate(PLAN["parts"]):
@@ -93,8 +91,12 @@ def main(argv=None):
     rest = t0 + scale * PLAN["duration_s"] - time_helper.time()
     time_helper.sleep(max(rest, 0.0) + 1.0)
 
-    allcfs.land(targetHeight=PLAN["land_height_m"], duration=PLAN["land_duration_s"])
-    time_helper.sleep(PLAN["land_duration_s"] + 1.0)
+    if PLAN.get("to_floor"):   # the planned set-down ended on the floor: the firmware's landing
+        allcfs.land(targetHeight=PLAN["floor_z_m"], duration=1.0)   # from there ends the flight
+        time_helper.sleep(2.0)
+    else:
+        allcfs.land(targetHeight=PLAN["land_height_m"], duration=PLAN["land_duration_s"])
+        time_helper.sleep(PLAN["land_duration_s"] + 1.0)
 
 
 if __name__ == "__main__":
@@ -102,7 +104,26 @@ if __name__ == "__main__":
 '''
 
 
+SEQ_TAKEOFF = """Sequence: upload the first part(s); each drone takes off straight up to the height of its
+first reference; all go to their first reference and wait {settle:g} s for the payload to stop
+swinging; the parts start on time with relative=False (absolute coordinates; part k + 1 is
+uploaded while part k flies, into the memory part k - 1 used); hold the last reference for
+1 s; land straight down."""
+
+SEQ_FLOOR = """Sequence: the drones start on the floor, cables slack, the payload on the floor below the
+formation; the first part holds the planned lift-off (no firmware take-off): the parts start
+on time with relative=False (absolute coordinates; part k + 1 is uploaded while part k flies,
+into the memory part k - 1 used); {end}"""
+
+
 def render(plan: dict, mission: str, settle_s: float) -> str:
     """The script's text for ``plan`` (a dict of plain Python values)."""
     text = pprint.pformat(plan, width=96, sort_dicts=False)
-    return TEMPLATE.format(plan=text, mission=mission, settle=settle_s)
+    if plan.get("from_floor"):
+        end = ("the last part ends with the planned set-down on the floor; a 1 s firmware "
+               "landing at floor height ends the flight." if plan.get("to_floor") else
+               "hold the last reference for 1 s; land straight down.")
+        seq = SEQ_FLOOR.format(end=end)
+    else:
+        seq = SEQ_TAKEOFF.format(settle=settle_s)
+    return TEMPLATE.format(plan=text, mission=mission, sequence=seq)

@@ -23,7 +23,7 @@ from ._inertia import parse_inertia
 from ._rotation import matrix_to_rpy, quat_to_matrix, rpy_to_matrix
 
 TOP_KEYS = ("gravity", "name", "description", "drones", "payload", "constraints", "controller",
-            "mission", "trajectory", "calibration", "export")
+            "mission", "trajectory", "calibration", "export", "liftoff")
 DRONE_KEYS = ("name", "mass", "cable_length", "max_thrust", "power_coeff", "kp", "kd", "delay")
 PAYLOAD_KEYS = ("mass", "attachments", "inertia", "frame", "name", "description", "estimate")
 CONSTRAINT_KEYS = ("safe_distance", "equal_altitude", "min_altitude", "max_altitude",
@@ -233,7 +233,7 @@ class Waypoint:
 class System:
     """A team of drones, its payload, constraints, controller and (optionally) a mission.
 
-    ``extra`` holds the raw ``trajectory``, ``calibration`` and ``export`` sections, validated by
+    ``extra`` holds the raw ``trajectory``, ``calibration``, ``export`` and ``liftoff`` sections, validated by
     the modules that own them.
     """
 
@@ -665,7 +665,7 @@ def system_from_dict(data: Any, source: str = "<dict>", *, require_payload: bool
         waypoints = _parse_waypoints(ctx, top["mission"])
     elif require_mission:
         raise ctx.fail("mission", "missing (required: mission.waypoints)")
-    extra = {k: top[k] for k in ("trajectory", "calibration", "export") if k in top}
+    extra = {k: top[k] for k in ("trajectory", "calibration", "export", "liftoff") if k in top}
     return System(drones=tuple(drones), payload=payload, constraints=constraints,
                   controller=controller, waypoints=tuple(waypoints), gravity=g, source=source,
                   has_controller="controller" in top, extra=extra)

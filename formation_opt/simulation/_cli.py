@@ -76,17 +76,18 @@ def simulate_outdir(system: System, outdir: str | Path, simdir: str | Path, opti
     control_steps(system, refs, options)          # refused before SIMDIR is created
     if not publish:
         simdir = check_writable_dir(simdir, "-o/--simdir")
-        run = simulate(system, refs, options)
+        run = simulate(system, refs, options, ground_z_m=refs.ground_z_m)
         report = evaluate(system, refs, run, options, distance_tol_m=tol)
         return report, write_sim_outputs(system, run, report, simdir, rate_hz=options.rate_hz,
                                          log_hz=log_hz, plot=plot, animate=animate)
     inputs = [(system.source, "the mission file")] + [
         (Path(outdir) / name, f"the solve output {name}")
-        for name in ("trajectory.csv", "formations.csv", "payload_trajectory.csv", "summary.json")]
+        for name in ("trajectory.csv", "formations.csv", "payload_trajectory.csv", "summary.json")
+        + (("liftoff.json",) if (Path(outdir) / "liftoff.json").is_file() else ())]
     with OutputSet(simdir, "-o/--simdir", command="simulate", scope=lambda rel: rel in SIM_FILES,
                    inputs=inputs) as out:
         out.check_targets(SIM_FILES)
-        run = simulate(system, refs, options)
+        run = simulate(system, refs, options, ground_z_m=refs.ground_z_m)
         report = evaluate(system, refs, run, options, distance_tol_m=tol)
         write_sim_outputs(system, run, report, out.staging, rate_hz=options.rate_hz,
                           log_hz=log_hz, plot=plot, animate=animate)

@@ -53,6 +53,11 @@ class References:
         The last formation's cable tensions (compared with the settled simulation).
     source : str
         Where the references came from (named in messages).
+    ground_z_m : float or None
+        A floor at this height (a flight with the planned lift-off / set-down starts and ends
+        with the payload on it; ``OUTDIR/liftoff.json``).
+    slack_allowed_s : tuple of (float, float)
+        Intervals in which slack cables are planned (on the floor), not judged.
     """
 
     names: tuple[str, ...]
@@ -73,6 +78,8 @@ class References:
     final_tension_n: np.ndarray | None = None
     payload_velocity_mps: np.ndarray | None = None
     source: str = "<references>"
+    ground_z_m: float | None = None
+    slack_allowed_s: tuple = ()
 
     @property
     def duration_s(self) -> float:
@@ -236,7 +243,7 @@ def load_references(system: System, outdir: str | Path) -> References:
         raise InputError("a zero quaternion", source=str(ppath),
                          key=f"row {int(np.argmax(norms < 1e-9)) + 2}")
     first, last = forms[min(forms)], forms[max(forms)]
-    return References(
+    refs = References(
         names=tuple(system.names), t_s=t, position_m=stack("xyz"),
         velocity_mps=stack(("vx", "vy", "vz")), accel_mps2=stack(("ax", "ay", "az")),
         payload_t_s=pt, payload_position_m=pl[["x", "y", "z"]].to_numpy(float),
@@ -246,6 +253,42 @@ def load_references(system: System, outdir: str | Path) -> References:
         start_payload_quat=first["quat"], final_payload_quat=last["quat"],
         start_thrust_n=first["thrust"], final_tension_n=last["tension"],
         payload_velocity_mps=pl[["vx", "vy", "vz"]].to_numpy(float), source=str(outdir))
+    return _on_the_floor(system, outdir, refs)
+
+
+def _on_the_floor(system: System, outdir: Path, refs: References) -> References:
+    """With ``OUTDIR/liftoff.json`` (solve's ``liftoff: {enabled: true}``) the flight starts,
+    and with a set-down ends, on the floor: cables slack, payload resting, drones not lifting."""
+    import dataclasses
+    import json
+
+    path = outdir / "liftoff.json"
+    if not path.is_file():
+        return refs
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+        span = info["setdown_s"] or info["mission_s"]
+
+        def pose(d):
+            return (np.array([d["drones_m"][n] for n in system.names], float),
+                    np.array(d["payload_m"], float), np.array(d["payload_quat"], float))
+        start = pose(info["start"])
+        end = pose(info["end"]) if info.get("end") else None
+        ground = float(info["ground_z_m"])
+        slack = tuple((float(a), np.inf if b is None else float(b))
+                      for a, b in info["slack_allowed_s"])
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError) as exc:
+        raise InputError(f"not a readable lift-off description ({exc!r})", source=str(path)) from None
+    if abs(float(span[1]) - refs.t_s[-1]) > 1e-6:
+        raise InputError(f"ends at {span[1]} s but trajectory.csv at {refs.t_s[-1]} s: files of "
+                         "different runs", source=str(path))
+    hover = system.masses_kg[:, None] * system.gravity * np.array([0.0, 0.0, 1.0])
+    kw = dict(start_drones_m=start[0], start_payload_m=start[1], start_payload_quat=start[2],
+              start_thrust_n=hover, ground_z_m=ground, slack_allowed_s=slack)
+    if end is not None:
+        kw.update(final_drones_m=end[0], final_payload_m=end[1], final_payload_quat=end[2],
+                  final_tension_n=np.zeros(system.n))
+    return dataclasses.replace(refs, **kw)
 
 
 def hold_references(system: System, outdir: str | Path, waypoint: int) -> References:

@@ -125,6 +125,9 @@ def evaluate(system: System, refs: References, run: SimRun, options: SimOptions,
             if ev["duration_s"] < options.slack_min_s - 1e-12:
                 blips += 1
                 continue
+            if any(a - 1e-9 <= ev["t_start_s"] and ev["t_end_s"] <= b + 1e-9
+                   for a, b in refs.slack_allowed_s):
+                continue                  # planned: on the floor before the lift-off / after the set-down
             slack.append(ev)
             viol.append({"check": "slack_cable", "drones": [names[i]], "t_start_s": ev["t_start_s"],
                          "t_end_s": ev["t_end_s"], "t_worst_s": ev["t_start_s"],

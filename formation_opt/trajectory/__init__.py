@@ -6,7 +6,7 @@ acceleration and thrust limits, the dense check of the result, and its export (s
 Crazyswarm piecewise polynomials, figures). It imports ``core``, ``model`` and ``formation``.
 """
 
-from ._crazyswarm import read_crazyswarm, write_crazyswarm
+from ._crazyswarm import read_crazyswarm, safe_name, write_crazyswarm
 from ._dynamic import DynamicSettings, check_dynamic_inputs, dynamic_settings
 from ._options import TrajectoryOptions, parse_options
 from ._output import (
@@ -22,4 +22,5 @@ __all__ = [
     "TrajectoryOptions", "parse_options", "TrajectoryReport", "write_trajectories",
     "stale_trajectory_outputs", "planned_files", "sample", "read_crazyswarm", "write_crazyswarm",
     "DynamicSettings", "dynamic_settings", "check_dynamic_inputs", "reference_errors",
+    "safe_name",
 ]
