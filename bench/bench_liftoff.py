@@ -18,21 +18,30 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
+
 import formation_opt as fo
-from formation_opt.liftoff import plan_liftoff, plan_setdown, validate
+from formation_opt.liftoff import plan_liftoff, plan_setdown, to_pieces, validate
+from formation_opt.liftoff._products import _sampled
 
 DATA = Path(__file__).resolve().parent.parent / "formation_opt" / "data"
 MISSIONS = ("point_mass_ch8", "rigid_plate_4", "heavy_lift_8", "crazyflie_3")
+VARIANTS = ("inverted", "pieces", "baseline")
 
 
-def run(name: str, invert: bool) -> dict:
+def run(name: str, variant: str) -> dict:
+    """``inverted``: the plan's references; ``pieces``: the polynomial pieces that
+    ``solve`` writes (what is flown); ``baseline``: ``invert=False``."""
     s = fo.load_system(DATA / f"{name}.yaml")
     solver = fo.FormationSolver(s, fo.SolverOptions(starts=4, seed=0))
     out = {}
     for kind, w, planner in (("liftoff", s.waypoints[0], plan_liftoff),
                              ("setdown", s.waypoints[-1], plan_setdown)):
         f = solver.solve(w.position_m, w.rotation)
-        plan = planner(s, f.positions_m, f.references_m, w.position_m, w.rotation, invert=invert)
+        plan = planner(s, f.positions_m, f.references_m, w.position_m, w.rotation,
+                       invert=variant != "baseline")
+        if variant == "pieces":
+            plan = _sampled(plan, to_pieces(plan, np.zeros(s.n)))
         t0 = time.perf_counter()
         r = validate(s, plan, f)
         out[kind] = {"success": r.success, "peak_ratio_of_max": r.peak_ratio_of_max,
@@ -52,13 +61,13 @@ def main() -> None:
     args = ap.parse_args()
     res = {"load_average": os.getloadavg()[0], "missions": {}}
     for name in args.missions:
-        res["missions"][name] = {"inverted": run(name, True), "baseline": run(name, False)}
-        for variant in ("inverted", "baseline"):
+        res["missions"][name] = {v: run(name, v) for v in VARIANTS}
+        for variant in VARIANTS:
             for kind, r in res["missions"][name][variant].items():
                 print(f"{name:15s} {variant:8s} {kind:7s} peak {r['peak_ratio_of_max']:6.2f} x "
                       f"({r['peak_tension_n']:.3f} N / {r['formation_max_tension_n']:.3f} N), "
                       f"excess {r['excess_impulse_n_s']:.2e} N s, swing "
-                      f"{1e3 * r['swing_m']:.1f} mm, tilt {r['tilt_deg']:.2f} deg, order "
+                      f"{1e3 * r['swing_m']:.2f} mm, tilt {r['tilt_deg']:.3f} deg, order "
                       f"{'ok' if r['order_ok'] else 'EARLY'}, {'pass' if r['success'] else 'FAIL'}")
     out = Path(__file__).resolve().parent / "out"
     out.mkdir(exist_ok=True)

@@ -101,7 +101,7 @@ def run_solve(args: argparse.Namespace) -> int:
         if traj_report is not None:
             extra["trajectory"] = traj_report.to_dict()
         if lift is not None and traj_report is not None and traj_report.success:
-            from .liftoff import add_to_outputs   # rewrites the staged flyable files
+            from .liftoff import add_to_outputs  # rewrites the staged flyable files
 
             extra["liftoff"] = add_to_outputs(system, mission, out.staging, lift)
             out.stage("liftoff.json")

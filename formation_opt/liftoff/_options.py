@@ -12,7 +12,7 @@
       lift_s: 4.0        # the taut formation rises to the first waypoint, s
       settle_s: 2.0      # rest at the end while the references settle, s
       ground_z: 0.0      # floor height, m
-      knot_s: 0.5        # longest polynomial piece of the lift-off in the Crazyswarm files, s
+      knot_s: 0.25       # longest polynomial piece of the lift-off in the Crazyswarm files, s
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ class LiftoffOptions:
     lift_s: float = 4.0
     settle_s: float = 2.0
     ground_z_m: float = 0.0
-    knot_s: float = 0.5
+    knot_s: float = 0.25
 
     def plan_kwargs(self) -> dict:
         """Keyword arguments of :func:`plan_liftoff` / :func:`plan_setdown`."""

@@ -53,7 +53,7 @@ def _breaks(plan: LiftPlan, knot_s: float) -> np.ndarray:
     return np.asarray(out)
 
 
-def to_pieces(plan: LiftPlan, yaw_rad: np.ndarray, knot_s: float = 0.5) -> list:
+def to_pieces(plan: LiftPlan, yaw_rad: np.ndarray, knot_s: float = 0.25) -> list:
     """Each drone's references as a :class:`scipy.interpolate.PPoly` (8, P, 4): x, y, z, yaw.
 
     Quintic Hermite pieces through the planned position, velocity and acceleration at the

@@ -11,6 +11,7 @@ from ..model import System, quat_to_matrix
 from ._plan import LiftPlan
 
 TAUT_N = 1e-3          # a cable carrying more than this is taut
+TAUT_GAP_M = 5e-4      # ... and so is one within this of its length
 OFF_GROUND_M = 1e-3    # the payload has left the floor when its contact is this high
 
 
@@ -27,7 +28,8 @@ class LiftReport:
     status : Status
     message : str
     taut_s : list of float
-        Simulated time each cable first carried tension (lift-off) or last did (set-down).
+        Simulated time each cable first came taut (lift-off) or last was (set-down): carrying
+        more than ``TAUT_N`` or within ``TAUT_GAP_M`` of its length.
     planned_taut_s : list of float
     liftoff_s : float
         When the payload left the floor (set-down: touched it).
@@ -153,7 +155,10 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
                    ground_z_m=ground_z_m)
     w = run.t_s >= plan.t_s[0] - 0.5 / rate_hz                # from the plan's start on
     t, T, pay, pquat = run.t_s[w], run.tension_n[w], run.payload_m[w], run.payload_quat[w]
-    taut = T > TAUT_N
+    # taut: carrying tension, or within TAUT_GAP_M of the cable's length (a cable brought
+    # exactly taut at rest carries next to nothing until the pre-tension)
+    gap = system.cable_lengths_m[None, :] - run.cable_length_m[w]
+    taut = (T > TAUT_N) | (gap < TAUT_GAP_M)
     if plan.kind == "liftoff":
         t_taut = [float(t[np.argmax(taut[:, i])]) if taut[:, i].any() else float("nan")
                   for i in range(system.n)]

@@ -73,12 +73,16 @@ def build_mjcf(system: System, drones_m: np.ndarray, payload_m: np.ndarray,
         floor = (f'    <geom name="floor" type="plane" pos="0 0 {ground_z_m:.12g}" size="0 0 1" '
                  f'friction="1 0.005 0.0001"/>\n')
         # the footprint: below the centre of mass and every attachment, all at the lowest
-        # height (attachments above the centre of mass would leave it balancing on one sphere)
+        # height (attachments above the centre of mass would leave it balancing on one sphere);
+        # condim 6 with a rolling friction above the sliding one's lever (mu r): a point-mass
+        # payload (one sphere, no inertia to speak of) kicked by a cable would roll on
         low = min(0.0, min(float(r[2]) for r in pl.attachments_m))
         pts = [np.array([0.0, 0.0, low])] + [np.array([r[0], r[1], low], float)
                                              for r in pl.attachments_m]
         sites += "".join(f'\n      <geom name="contact{k}" type="sphere" size="{contact_radius_m:.6g}" '
-                         f'pos="{_v(pt)}" mass="0"/>' for k, pt in enumerate(pts))
+                         f'pos="{_v(pt)}" mass="0" condim="6" '
+                         f'friction="1 0.005 {2 * contact_radius_m:.6g}"/>'
+                         for k, pt in enumerate(pts))
     drones = "\n".join(
         f'    <body name="drone{i}" pos="{_v(q)}">\n'
         f'      <freejoint name="drone{i}"/>\n'

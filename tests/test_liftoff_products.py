@@ -1,0 +1,117 @@
+"""``liftoff: {enabled: true}``: the lift-off and set-down in trajectory.csv, the exports, the
+Crazyswarm2 script (fake swarm) and the simulation that starts and ends on the floor."""
+
+import json
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+from test_export import _fake_modules
+
+import cli
+from conftest import DATA
+
+
+def _mission(root, liftoff):
+    d = yaml.safe_load(open(DATA / "crazyflie_3.yaml"))
+    d["trajectory"] = {**(d.get("trajectory") or {}), "rate_hz": 50}
+    if liftoff is not None:
+        d["liftoff"] = liftoff
+    path = root / ("lift.yaml" if liftoff is not None else "plain.yaml")
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("liftoff")
+    out = {}
+    for key, lift in (("plain", None), ("lift", {"enabled": True})):
+        o = root / key
+        rc = cli.main(["solve", str(_mission(root, lift)), "-o", str(o), "--quiet", "--no-plot",
+                       "--export", "crazyswarm,px4"] + (["--simulate"] if lift else []))
+        assert rc == 0
+        out[key] = o
+    return out
+
+
+def test_trajectory_csv_starts_and_ends_on_the_floor(runs):
+    plain = pd.read_csv(runs["plain"] / "trajectory.csv")
+    lift = pd.read_csv(runs["lift"] / "trajectory.csv")
+    info = json.loads((runs["lift"] / "liftoff.json").read_text())
+    assert "phase" not in plain.columns                    # default off: the files as before
+    assert not (runs["plain"] / "liftoff.json").exists()
+    phases = lift["phase"].tolist()
+    assert phases[0] == "liftoff" and phases[-1] == "setdown"
+    order = pd.unique(lift["phase"]).tolist()
+    assert order == ["liftoff", "mission", "setdown"]
+    first, last = lift.groupby("drone").head(1), lift.groupby("drone").tail(1)
+    np.testing.assert_allclose(first["z"], 0.0, atol=1e-9)  # on the floor (ground_z 0)
+    np.testing.assert_allclose(last["z"], 0.0, atol=1e-6)
+    np.testing.assert_allclose(first[["vx", "vy", "vz"]], 0.0, atol=1e-9)
+    # the mission part is the plain run's, shifted by the lift-off
+    mid = lift[lift["phase"] == "mission"].reset_index(drop=True)
+    assert len(mid) == len(plain)
+    np.testing.assert_allclose(mid["t"] - info["mission_offset_s"], plain["t"], atol=1e-9)
+    np.testing.assert_allclose(mid[["x", "y", "z", "vx", "vz"]], plain[["x", "y", "z", "vx", "vz"]],
+                               atol=1e-12)
+    # continuous at the joints: the last lift-off sample is one step before the mission's first
+    for _name, g in lift.groupby("drone"):
+        xyz = g[["x", "y", "z"]].to_numpy()
+        assert np.abs(np.diff(xyz, axis=0)).max() < 0.01     # no jump anywhere (m per 20 ms)
+
+
+def test_summary_and_the_whole_flight_in_the_simulator(runs):
+    s = json.loads((runs["lift"] / "summary.json").read_text())
+    lo = s["liftoff"]
+    for kind in ("liftoff", "setdown"):
+        assert lo[kind]["success"], lo[kind]["message"]
+        assert lo[kind]["peak_ratio_of_max"] <= 1.5 and lo[kind]["order_ok"]
+        assert lo[kind]["swing_m"] < 0.005 and lo[kind]["fit_error_m"] < 1e-3
+    # the simulation of the published files (floor, lift-off, mission, set-down) in one flight
+    assert s["simulation"]["success"], s["simulation"]["message"]
+    forms = pd.read_csv(runs["lift"] / "formations.csv")
+    ss = json.loads((runs["lift"] / "sim" / "sim_summary.json").read_text())
+    # every control step of the whole flight (the simulator's own maximum, unfiltered)
+    assert ss["max_tension_n"] <= 1.5 * forms["tension"].max()
+    assert ss["final"]["payload_position_error_m"] < 0.01      # back on the floor
+
+
+def test_flight_script_starts_on_the_floor_without_the_firmware_take_off(runs, monkeypatch):
+    out = runs["lift"]
+    plan = json.loads((out / "crazyswarm" / "uploads.json").read_text())
+    assert plan["from_floor"] and plan["to_floor"]
+    log = []
+    for k, v in _fake_modules(plan["drones"], plan["max_pieces"], log).items():
+        monkeypatch.setitem(sys.modules, k, v)
+    script = out / "fly_crazyswarm2.py"
+    monkeypatch.setattr(sys, "argv", [str(script)])
+    exec(compile(script.read_text(), str(script), "exec"),
+         {"__name__": "__main__", "__file__": str(script)})
+    kinds = [e[0] for e in log]
+    assert "takeoff" not in kinds and "goTo" not in kinds
+    assert kinds[-1] == "land" and log[-1][3] == pytest.approx(0.0)   # at floor height
+    starts = [e for e in log if e[0] == "start"]
+    traj = pd.read_csv(out / "trajectory.csv")
+    for name in plan["drones"]:
+        durs, coefs = zip(*starts[0][6][name])
+        p0 = np.array(coefs[0])[:, 0]                          # the first piece at t = 0
+        g = traj[traj["drone"] == name].iloc[0]
+        np.testing.assert_allclose(p0[:3], g[["x", "y", "z"]].to_numpy(float), atol=1e-9)
+    frag = yaml.safe_load((out / "crazyswarm" / "crazyflies.yaml").read_text())
+    for name in plan["drones"]:
+        assert frag["robots"][name]["initial_position"][2] == pytest.approx(0.0, abs=1e-9)
+    px4 = pd.read_csv(out / "px4" / f"{plan['drones'][0]}.csv")
+    assert len(px4) == len(traj) // len(plan["drones"])       # the lift-off is in the setpoints
+
+
+@pytest.mark.parametrize("section, key", [({"enabled": "yes"}, "liftoff.enabled"),
+                                          ({"enabled": True, "slack_m": -1}, "liftoff.slack_m"),
+                                          ({"enabled": True, "spacing": 1}, "liftoff.spacing")])
+def test_bad_liftoff_section_is_refused_before_solving(tmp_path, capsys, section, key):
+    out = tmp_path / "out"
+    rc = cli.main(["solve", str(_mission(tmp_path, section)), "-o", str(out), "--quiet"])
+    assert rc == 2
+    assert key in capsys.readouterr().err and not out.exists()
