@@ -9,12 +9,16 @@ def report_lines(res, outdir: Path) -> str:
     """A short terminal report of an export."""
     lines = [res.message]
     d = res.details
+
+    def folder(fmt: str) -> Path:   # in OUTDIR (solve --export writes into its staging folder)
+        return Path(outdir) / Path(d[fmt]["folder"]).name
+
     if "ros2bag" in d:
-        lines.append(f"ros2bag: {d['ros2bag']['folder']}/ ({len(d['ros2bag']['topics'])} topics, "
+        lines.append(f"ros2bag: {folder('ros2bag')}/ ({len(d['ros2bag']['topics'])} topics, "
                      f"{d['ros2bag']['n_points']} points each): ros2 bag play "
-                     f"{d['ros2bag']['folder']}")
+                     f"{folder('ros2bag')}")
     if "px4" in d:
-        lines.append(f"px4: {d['px4']['folder']}/<drone>.csv (TrajectorySetpoint, local NED)")
+        lines.append(f"px4: {folder('px4')}/<drone>.csv (TrajectorySetpoint, local NED)")
     if "crazyswarm" in d:
         c = d["crazyswarm"]
         worst = max(max(p.values()) for p in c["pieces_per_part"])
