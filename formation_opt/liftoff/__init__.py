@@ -7,7 +7,7 @@ Planned motion (:func:`plan_liftoff`), all rest-to-rest minimum-snap moves:
    would come taut (``slack_m`` short of taut, payload still on the ground);
 2. **tighten** (one drone after the other): to the place where its cable is exactly taut
    with the payload on the ground, arriving at rest, so each cable comes taut without a jerk;
-3. **pre-tension** (``pd`` loops; a pause for ``integral`` ones): on the floor, the cable
+3. **pre-tension** (``pd`` loops only): on the floor, the cable
    forces grow to the formation's while the drones stay put;
 4. **lift** (all together): the taut formation moves up to the first waypoint.
 
