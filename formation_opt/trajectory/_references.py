@@ -182,21 +182,38 @@ def reference_errors(system: System, t, velocities_mps, accels_mps2, forces_n,
     def w_at(k: int) -> np.ndarray:
         return rhs[k] + np.einsum("iab,ib->ia", CC, _delayed(EE, idx[k], fr[k])).reshape(-1)
 
+    def w_block(ks: np.ndarray) -> np.ndarray:
+        """``w_at`` for several steps at once (their delayed values already computed)."""
+        i0, f = idx[ks], fr[ks]
+        X = (1.0 - f)[..., None] * EE[i0] + f[..., None] * EE[np.minimum(i0 + 1, N - 1)]
+        return rhs[ks] + np.einsum("iab,kib->kia", CC, X).reshape(len(ks), -1)
+
+    # the delayed terms of step k need [E, E'] up to need[k] (rows with delayed couplings):
+    # steps whose needs are all computed are evaluated together
+    need = (np.minimum(idx[:, delayed] + 1, N - 1).max(axis=1) if delayed.any()
+            else np.zeros(N, int))
+    need = np.maximum.accumulate(need)
     steps: dict[float, tuple] = {}
     hs = np.diff(t)
     x = E[0].copy() if feedforward == "velocity" else np.concatenate([E[0], Ed[0]])
     w0 = w_at(0)
-    for k in range(N - 1):
-        key = round(float(hs[k]), 12)
-        if key not in steps:
-            steps[key] = _foh(A, B, float(hs[k]))
-        Phi, G1, G2 = steps[key]
-        w1 = w_at(k + 1)
-        x = Phi @ x + G1 @ w0 + G2 @ (w1 - w0)
-        if feedforward == "velocity":
-            E[k + 1] = x
-            Ed[k + 1] = ADi @ (w1 - AP @ x)
-        else:
-            E[k + 1], Ed[k + 1] = x[:3 * n], x[3 * n:]
-        w0 = w1
+    k0 = 0
+    while k0 < N - 1:
+        kend = int(np.searchsorted(need, k0, side="right")) - 1     # last step computable
+        kend = min(N - 1, max(kend, k0 + 1))
+        W = w_block(np.arange(k0 + 1, kend + 1))
+        for j, k in enumerate(range(k0, kend)):
+            key = round(float(hs[k]), 12)
+            if key not in steps:
+                steps[key] = _foh(A, B, float(hs[k]))
+            Phi, G1, G2 = steps[key]
+            w1 = W[j]
+            x = Phi @ x + G1 @ w0 + G2 @ (w1 - w0)
+            if feedforward == "velocity":
+                E[k + 1] = x
+                Ed[k + 1] = ADi @ (w1 - AP @ x)
+            else:
+                EE[k + 1] = x
+            w0 = w1
+        k0 = kend
     return E.reshape(N, n, 3)
