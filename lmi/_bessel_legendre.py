@@ -424,21 +424,96 @@ def best_method(decomposition: Decomposition) -> tuple[str, int | None]:
     return "theorem4", None
 
 
-def _block_problems(decomposition: Decomposition, method: str, order: int | None, dpp,
-                    solvers=None, fast: bool = False):
-    """One problem per block; ``fast`` (the sweeps' SCS mode, see :func:`sweep_solver_mode`):
-    Theorem 4 blocks compiled once (DPP) and SCS warm-started across the bisection steps."""
+class MemoProblem:
+    """A block problem that keeps its answers per ``(delay, alpha)``.
+
+    A sweep that asks again at a point already solved (the verdict's point as the start of the
+    delay search, the cap of the decay-rate search) gets the same numpy-verified answer
+    without a second solve. Everything else is the wrapped problem's.
+    """
+
+    def __init__(self, problem):
+        self.problem = problem
+        self.answers: dict = {}
+
+    def solve(self, delay_s: float, alpha: float):
+        key = (float(delay_s), float(alpha))
+        if key not in self.answers:
+            self.answers[key] = self.problem.solve(*key)
+        return self.answers[key]
+
+    def known(self, delay_s: float, alpha: float):
+        """The answer at this point if it was solved, else None."""
+        return self.answers.get((float(delay_s), float(alpha)))
+
+    def __getattr__(self, name):
+        return getattr(self.problem, name)
+
+
+def block_problems(decomposition: Decomposition, method: str, order: int | None, dpp=None,
+                   solvers=None, fast: bool = False, q_mode: str = "free") -> list:
+    """One :class:`MemoProblem` per block; ``fast`` (the SCS mode, see
+    :func:`sweep_solver_mode`): Theorem 4 blocks compiled once (DPP) and SCS warm-started
+    across the bisection steps. Build them once and pass them to the verdict and every sweep.
+    ``q_mode="identity"``: Theorem 4 with the seed's ``Q = I`` (one solve: constant data, the
+    same SCS tolerance; at 20 states 0.4 s against Clarabel's 1.2 s)."""
+    from ._solve import LmiProblem
+
     out = []
     for b in decomposition.blocks:
         d1 = Decomposition((b,), decomposition.axes, decomposition.modes,
                            b.A1.shape[0] * b.multiplicity)
-        if fast and method == "theorem4":
-            from ._solve import LmiProblem
+        if q_mode != "free":
+            out.append(LmiProblem(d1, q_mode, solvers=solvers, dpp=False,
+                                  scs_max_iters=SWEEP_SCS_MAX_ITERS, scs_eps=SWEEP_SCS_EPS))
+        elif fast and method == "theorem4":
             out.append(LmiProblem(d1, "free", solvers=solvers, dpp=True, warm_start=True,
                                   scs_max_iters=SWEEP_SCS_MAX_ITERS, scs_eps=SWEEP_SCS_EPS))
         else:
             out.append(make_problem(d1, method, order, dpp=dpp, solvers=solvers))
-    return out
+    return [MemoProblem(p) for p in out]
+
+
+def blockwise_solve(problems: list, delay_s: float, alpha: float,
+                    fallback: tuple[str, ...] | None = ("CLARABEL",)):
+    """The verdict of a decomposition one block at a time: one :class:`lmi.BlockLmiResult`.
+
+    The blocks are independent (the joint normalised problem's margin is the minimum of the
+    blocks' own), so the verdict is the conjunction of the blocks' verdicts and the margin the
+    minimum. Each block is solved with its problem (SCS first in the fast mode); a block whose
+    answer does not pass the numpy check is solved again with ``fallback`` (Clarabel, a
+    constant-data problem of that block alone), whose answer then stands for the block.
+    """
+    from ._solve import BlockLmiResult, LmiProblem
+
+    h, a = float(delay_s), float(alpha)
+    res = []
+    for p in problems:
+        r = p.solve(h, a)
+        if not r.success and fallback:
+            q_mode = getattr(p, "q_mode", "free")
+            if isinstance(p.problem, LmiProblem):
+                alt = LmiProblem(p.decomposition, q_mode, solvers=fallback, dpp=False)
+            else:
+                alt = BesselLegendreProblem(p.decomposition, p.order, solvers=fallback,
+                                            relaxed_positivity=p.relaxed)
+            r2 = alt.solve(h, a)
+            r = BlockLmiResult(r2.success, r2.status, r2.message, r2.margin, r2.solver,
+                               r2.solver_status, r2.verifications, r2.P, r2.Q, h, a,
+                               r.solve_time_s + r2.solve_time_s, r.attempts + r2.attempts)
+            p.answers[(h, a)] = r
+        res.append(r)
+    worst = min(range(len(res)), key=lambda k: (res[k].success, res[k].margin
+                                                if np.isfinite(res[k].margin) else -np.inf))
+    w = res[worst]
+    ok = all(r.success for r in res)
+    msg = w.message if ok or len(res) == 1 else f"block {worst + 1} of {len(res)}: {w.message}"
+    solvers = "+".join(dict.fromkeys(r.solver for r in res))
+    return BlockLmiResult(ok, w.status, msg, float(min(r.margin for r in res)), solvers,
+                          w.solver_status, [v for r in res for v in r.verifications],
+                          [P for r in res for P in r.P], [Q for r in res for Q in r.Q], h, a,
+                          float(sum(r.solve_time_s for r in res)),
+                          [x for r in res for x in r.attempts])
 
 
 SWEEP_SCS_BLOCK = 12  # blocks above this many states: SCS first in the sweeps
@@ -469,19 +544,22 @@ def sweep_solver_mode(decomposition: Decomposition, mode: str = "auto"):
 def blockwise_delay_margin(decomposition: Decomposition, method: str, order: int | None,
                            alpha: float, *, h_start: float, h_cap: float, rel_tol: float,
                            progress: bool = False, dpp=None, solvers=None,
-                           fast: bool = False) -> float:
+                           fast: bool = False, problems: list | None = None) -> float:
     """:func:`lmi.lmi_delay_margin` of the whole decomposition, one block at a time.
 
     The blocks are independent (the verdict is the conjunction over blocks and the common
     margin the minimum), so the certified delay is the minimum of the blocks' own: after the
     first block, each further block is first tried at the running minimum and bisected only
     below it when it fails there. Same answer as the joint problem, with a fraction of the
-    solves of the joint (larger) problem.
+    solves of the joint (larger) problem. ``problems`` (from :func:`block_problems`) reuses
+    problems already compiled and their answers.
     """
     from ._solve import lmi_delay_margin
 
+    if problems is None:
+        problems = block_problems(decomposition, method, order, dpp, solvers, fast)
     cur = float(h_cap)
-    for k, prob in enumerate(_block_problems(decomposition, method, order, dpp, solvers, fast)):
+    for k, prob in enumerate(problems):
         if cur <= 0:
             return 0.0
         # the first block's search reaches the cap by doubling anyway: no solve at the cap
@@ -495,15 +573,34 @@ def blockwise_delay_margin(decomposition: Decomposition, method: str, order: int
 def blockwise_max_alpha(decomposition: Decomposition, method: str, order: int | None,
                         delay_s: float, *, alpha_cap: float, rel_tol: float,
                         progress: bool = False, dpp=None, solvers=None,
-                        fast: bool = False) -> float:
-    """:func:`lmi.lmi_max_alpha` one block at a time (the minimum over blocks)."""
+                        fast: bool = False, problems: list | None = None,
+                        block_caps=None, alpha_known: float = 0.0) -> float:
+    """:func:`lmi.lmi_max_alpha` one block at a time (the minimum over blocks).
+
+    ``block_caps`` (each block's exact decay rate, optional): the blocks are taken from the
+    smallest cap up and each is searched below its own; no block is solved at its own exact
+    decay rate (the transformed system has a root on the imaginary axis there: no strict LMI
+    can hold). ``alpha_known``: a decay rate at which a block's certificate may already be
+    known (the verdict's); its search starts there when it was certified.
+    """
     from ._solve import lmi_max_alpha
 
+    if problems is None:
+        problems = block_problems(decomposition, method, order, dpp, solvers, fast)
+    caps = [math.inf] * len(problems) if block_caps is None else [float(c) for c in block_caps]
+    order_ = sorted(range(len(problems)), key=lambda k: caps[k])
     cur = float(alpha_cap)
-    for prob in _block_problems(decomposition, method, order, dpp, solvers, fast):
+    for k in order_:
+        prob = problems[k]
         if cur <= 0:
             return 0.0
-        if prob.solve(delay_s, cur).success:
+        own = caps[k] <= cur
+        top = min(cur, caps[k])
+        if not own and prob.solve(delay_s, top).success:
             continue
-        cur = lmi_max_alpha(prob, delay_s, alpha_cap=cur, rel_tol=rel_tol, progress=progress)
+        known = getattr(prob, "known", lambda *a: None)(delay_s, alpha_known)
+        start = alpha_known if (known is not None and known.success
+                                and 0 < alpha_known < top) else 0.0
+        cur = lmi_max_alpha(prob, delay_s, alpha_cap=top, rel_tol=rel_tol, progress=progress,
+                            alpha_start=start, cap_fails=own)
     return cur

@@ -17,8 +17,10 @@ from formation_opt.core import Status, deprecated_alias
 
 from ._bessel_legendre import (
     best_method,
+    block_problems,
     blockwise_delay_margin,
     blockwise_max_alpha,
+    blockwise_solve,
     make_problem,
     method_label,
     sweep_solver_mode,
@@ -29,6 +31,7 @@ from ._matrices import PHYSICAL, UNIT_MASS, Gains
 from ._solve import BlockLmiResult, LmiProblem, lmi_delay_margin, lmi_max_alpha
 from ._structure import Decomposition, decompose
 from ._theorem4 import CertificateCheck, verify_certificate
+from ._threads import single_blas_thread
 
 H_CAP = 100.0  # largest delay searched when no exact delay margin bounds the LMI sweep
 
@@ -211,9 +214,11 @@ class Certification:
         return out
 
 
-def _exact(dec: Decomposition, h: float, hints: dict | None = None, tol: float = 1e-9):
-    """Rightmost root over all blocks; ``hints`` carries each block's last Chebyshev degree;
-    ``tol`` the relative agreement of two successive degrees (1e-6 is ample for the plot)."""
+def _exact_blocks(dec: Decomposition, h: float, hints: dict | None = None,
+                  tol: float = 1e-9) -> list:
+    """Each block's :class:`~lmi.Roots` (rightmost root) at delay ``h``; ``hints`` carries each
+    block's last Chebyshev degree; ``tol`` the relative agreement of two successive degrees
+    (1e-6 is ample for the plot: the roots are Newton-polished either way)."""
     roots = []
     for k, b in enumerate(dec.blocks):
         N0 = 12 if hints is None else max(12, hints.get(k, 12) * 2 // 3)
@@ -221,6 +226,12 @@ def _exact(dec: Decomposition, h: float, hints: dict | None = None, tol: float =
         if hints is not None and r.N:
             hints[k] = r.N
         roots.append(r)
+    return roots
+
+
+def _exact(dec: Decomposition, h: float, hints: dict | None = None, tol: float = 1e-9):
+    """Rightmost root over all blocks and whether every block converged."""
+    roots = _exact_blocks(dec, h, hints, tol)
     k = int(np.argmax([r.rightmost.real for r in roots]))
     return roots[k].rightmost, all(r.converged for r in roots)
 
@@ -301,6 +312,13 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
         delay keeps Clarabel first); ``clarabel`` keeps Clarabel first everywhere. Every
         certificate is verified in numpy either way.
     """
+    with single_blas_thread():  # see lmi._threads: 2-10x on shared cores, same when idle
+        return _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, user_Q,
+                        structured, progress, method, order, best, sweep_solver)
+
+
+def _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, user_Q,
+             structured, progress, method, order, best, sweep_solver) -> Certification:
     secs: dict = {}
     t0 = time.perf_counter()
     T = gains.delay_s if delay_s is None else np.full(gains.n, float(delay_s))
@@ -312,15 +330,28 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
     t1 = time.perf_counter()
     if method == "wirtinger":
         order = 1
-    prob = make_problem(dec, method, order, dpp=None if sweeps else False)
-    order = getattr(prob, "order", None)
-    lmi = prob.solve(h, alpha)
-    prob_i = LmiProblem(dec, "identity", dpp=False)
-    lmi_i = prob_i.solve(h, alpha)
+    sw_solvers, fast = sweep_solver_mode(dec, sweep_solver)
+    probs = None
+    if fast and method == "theorem4" and h > 0:
+        # blocks of 13-30 states: the verdict block by block, warm-started SCS first (the
+        # sweeps then reuse these compiled problems and their answers) and Clarabel for a
+        # block whose SCS answer fails the numpy check; the verdict is that check's alone
+        probs = block_problems(dec, method, order, False, sw_solvers, fast)
+        lmi = blockwise_solve(probs, h, alpha)
+        lmi_i = blockwise_solve(block_problems(dec, method, order, False, sw_solvers,
+                                               q_mode="identity"), h, alpha)
+        prob, order = None, None
+    else:
+        prob = make_problem(dec, method, order, dpp=None if sweeps else False)
+        order = getattr(prob, "order", None)
+        lmi = prob.solve(h, alpha)
+        lmi_i = LmiProblem(dec, "identity", dpp=False).solve(h, alpha)
     secs["lmi"] = time.perf_counter() - t1
 
     t2 = time.perf_counter()
-    right, conv = _exact(dec, h)
+    roots_h = _exact_blocks(dec, h)
+    kr = int(np.argmax([r.rightmost.real for r in roots_h]))
+    right, conv = roots_h[kr].rightmost, all(r.converged for r in roots_h)
     margins = [delay_margin(b.A1, b.A2) for b in dec.blocks]
     stable0 = all(m.stable_at_zero for m in margins)
     hmarg = 0.0 if not stable0 else min(m.delay_s for m in margins)
@@ -342,7 +373,7 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
                          stable0, cross, user=user, delays_per_drone_s=np.array(T, float),
                          method=method, order=order)
     if sweeps:
-        if progress and sweep_solver_mode(dec, sweep_solver)[1] is False:
+        if progress and not fast:
             # the first LMI solves were measured: say what the sweeps will cost
             from formation_opt.core import format_duration, note
             per = secs["lmi"] / 2
@@ -353,20 +384,23 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
         t3 = time.perf_counter()
         cap = hmarg if math.isfinite(hmarg) and hmarg > 0 else H_CAP
         start = h if h > 0 else 0.01
-        rt = 1e-3 if prob.dpp else 1e-2  # each unstructured solve is a recompilation
+        rt = 1e-3 if prob is not None and prob.dpp else 1e-2  # else each solve recompiles
         cert.sweep_rel_tol = rt
         cert.sweep_solver = sweep_solver
         big = max(b.A1.shape[0] for b in dec.blocks) > 8 and len(dec.blocks) > 1
-        sw_solvers, fast = sweep_solver_mode(dec, sweep_solver)
         if fast:  # SCS, warm-started, on one compiled problem per block (also for one block)
             big = True
+        if big and probs is None:
+            probs = block_problems(dec, method, order, False, sw_solvers, fast)
 
         def margin(meth, ordr, a, problem=None, lo=None):
             h0 = min(max(start, lo or 0.0), cap)
             if big:  # independent blocks one at a time: fewer solves of smaller problems
+                same = (meth, ordr) == (method, order)
                 return blockwise_delay_margin(dec, meth, ordr, a, h_start=h0, h_cap=cap,
                                               rel_tol=rt, progress=progress, dpp=False,
-                                              solvers=sw_solvers, fast=fast)
+                                              solvers=sw_solvers, fast=fast,
+                                              problems=probs if same else None)
             return lmi_delay_margin(problem or make_problem(dec, meth, ordr), a, h_start=h0,
                                     h_cap=cap, rel_tol=rt, progress=progress)
 
@@ -384,9 +418,10 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
         if cap_a <= 0:
             cert.lmi_max_alpha = 0.0
         elif big:
-            cert.lmi_max_alpha = blockwise_max_alpha(dec, method, order, h, alpha_cap=cap_a,
-                                                     rel_tol=rt, progress=progress, dpp=False,
-                                                     solvers=sw_solvers, fast=fast)
+            cert.lmi_max_alpha = blockwise_max_alpha(
+                dec, method, order, h, alpha_cap=cap_a, rel_tol=rt, progress=progress,
+                dpp=False, solvers=sw_solvers, fast=fast, problems=probs,
+                block_caps=[max(-r.rightmost.real, 0.0) for r in roots_h], alpha_known=alpha)
         else:
             cert.lmi_max_alpha = lmi_max_alpha(prob, h, alpha_cap=cap_a, rel_tol=rt,
                                                progress=progress)
@@ -396,25 +431,60 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
         if math.isfinite(hmarg) and hmarg > 0:
             top = max(top, 1.5 * hmarg)
         small = max(b.A1.shape[0] for b in dec.blocks) <= 12
-        cap_e = min(hmarg, EXACT_ALPHA_CAP) if small else top
-        # ~1 s per rightmost root of a 20-state block (a ~1500-row eigenproblem): coarser grids
-        n_grid = 10 if small else 5
-        cert.exact_alpha_margin_s = exact_alpha_margin(dec, alpha, top, cap_e, n_grid)
-        cert.exact_alpha_cap_s = cap_e
-        if cert.exact_alpha_margin_s:
-            top = max(top, 1.3 * cert.exact_alpha_margin_s)
-        if math.isfinite(hmarg) and hmarg > 0:
-            top = min(top, 3.0 * hmarg)
-        if max(b.A1.shape[0] for b in dec.blocks) > 12:  # ~0.3-1 s per root at 20 states
-            curve_points = min(curve_points, 11)
-        hs = np.linspace(0.0, top, curve_points)
-        hints: dict = {}
-        re = [_exact(dec, float(x), hints, tol=1e-6)[0].real for x in hs]  # the plot's curve
+        if small:
+            cert.exact_alpha_cap_s = cap_e = min(hmarg, EXACT_ALPHA_CAP)
+            cert.exact_alpha_margin_s = exact_alpha_margin(dec, alpha, top, cap_e, 10)
+            if cert.exact_alpha_margin_s:
+                top = max(top, 1.3 * cert.exact_alpha_margin_s)
+            if math.isfinite(hmarg) and hmarg > 0:
+                top = min(top, 3.0 * hmarg)
+            hs = np.linspace(0.0, top, curve_points)
+            hints: dict = {}
+            re = [_exact(dec, float(x), hints, tol=1e-6)[0].real for x in hs]
+        else:
+            # ~0.1-1 s per rightmost root of a 20-state block: the plot's curve (11 delays up
+            # to ``top``) is computed first and doubles as the march of the exact "decay rate
+            # alpha" limit, whose first bracket is then refined with Brent's method
+            cert.exact_alpha_cap_s = top
+            if math.isfinite(hmarg) and hmarg > 0:
+                top = min(top, 3.0 * hmarg)
+            hs = np.linspace(0.0, top, min(curve_points, 11))
+            hints = {}
+            re = [_exact(dec, float(x), hints, tol=1e-6)[0].real for x in hs]
+            cert.exact_alpha_margin_s = _alpha_limit_on_grid(dec, alpha, hs, re)
         cert.curve = {"delay_s": hs.tolist(), "rightmost_real": re}
         secs["curve"] = time.perf_counter() - t4
     secs["total"] = time.perf_counter() - t0
     cert.timings_s = secs
     return cert
+
+
+def _alpha_limit_on_grid(dec: Decomposition, alpha: float, hs, re) -> float | None:
+    """The exact "decay rate alpha" limit (as :func:`exact_alpha_margin`) from the rightmost
+    real parts ``re`` already computed on the increasing delays ``hs`` (``hs[0] = 0``): 0 when
+    it fails at ``h = 0``, None when it holds at every ``hs``, else Brent's method on the first
+    bracket (the roots at the full agreement tolerance)."""
+    from scipy.optimize import brentq
+
+    if re[0] + alpha >= 0:
+        return 0.0
+    hints: dict = {}
+
+    def f(x):
+        return _exact(dec, x, hints)[0].real + alpha
+
+    for k in range(1, len(hs)):
+        if re[k] + alpha >= 0:
+            a, b = float(hs[k - 1]), float(hs[k])
+            fa, fb = f(a), f(b)
+            # the plot's roots and the strict ones can only disagree in sign where the real
+            # part is -alpha to ~1e-10: that end is then the limit to that precision
+            if fa >= 0:
+                return a
+            if fb < 0:
+                return b
+            return float(brentq(f, a, b, xtol=1e-7 * b))
+    return None
 
 
 def _verdict(cond: Condition716, lmi: BlockLmiResult, user: CertificateCheck | None,

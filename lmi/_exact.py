@@ -12,8 +12,9 @@ Characteristic equation ``det M(s) = 0``, ``M(s) = s I - A1 - A2 e^{-s h}``.
   for some h iff ``z = e^{-i omega h}`` on the unit circle solves the quadratic eigenproblem
   ``z^2 (A2 (x) I) + z (A1 (x) I + I (x) A1) + I (x) A2``; each such z gives the crossing
   frequencies omega as the imaginary eigenvalues of ``A1 + z A2`` and the delays
-  ``h = (-arg z mod 2 pi) / omega``. No crossing frequency with ``A1 + A2`` Hurwitz means
-  stability for every delay ("delay independent"). Above ``dim > 24`` a frequency sweep of the
+  ``h = (-arg z mod 2 pi) / omega`` (the quadratic is linearised with the rank of ``A2``
+  deflated: ``d^2 + rank(A2) d`` rows, see :func:`_kronecker_z`). No crossing frequency with
+  ``A1 + A2`` Hurwitz means stability for every delay ("delay independent"). Above ``dim > 24`` a frequency sweep of the
   eigenvalues of ``(i omega I - A1)^{-1} A2`` crossing the unit circle replaces the (d^2-sized)
   eigenproblem.
 
@@ -255,15 +256,27 @@ def _crossings_from_z(zs, A1, A2, scale: float) -> list[tuple[float, float]]:
 
 
 def _kronecker_z(A1, A2) -> np.ndarray:
+    """Unit-circle eigenvalues z of ``z^2 C2 + z C1 + C0`` (module docstring).
+
+    Linearised with the rank of ``A2`` deflated: with ``A2 = L R^T`` (rank r, from the SVD),
+    ``C2 = (L (x) I)(R (x) I)^T`` and ``u = z (R (x) I)^T x`` give the pencil
+    ``[[-C0, 0], [0, I]] y = z [[C1, L (x) I], [(R (x) I)^T, 0]] y`` of size ``d^2 + r d``
+    instead of the companion form's ``2 d^2``; the eigenvalues dropped are the infinite ones
+    of the singular ``C2`` only (the drones' ``A2`` has rank d/2: 600 rows instead of 800 at
+    d = 20, a third of the QZ time).
+    """
     d = A1.shape[0]
     I = np.eye(d)
-    C2 = np.kron(A2, I)
+    U, sv, Vt = np.linalg.svd(A2)
+    r = int((sv > 1e-13 * max(sv[0], 1e-300)).sum())
+    L, R = U[:, :r] * sv[:r], Vt[:r].T
     C1 = np.kron(A1, I) + np.kron(I, A1)
     C0 = np.kron(I, A2)
-    m = d * d
-    L = np.block([[np.zeros((m, m)), np.eye(m)], [-C0, -C1]])
-    B = np.block([[np.eye(m), np.zeros((m, m))], [np.zeros((m, m)), C2]])
-    ab = sla.eig(L, B, right=False, homogeneous_eigvals=True)
+    m, k = d * d, r * d
+    Lk, Rk = np.kron(L, I), np.kron(R, I)
+    Apen = np.block([[-C0, np.zeros((m, k))], [np.zeros((k, m)), np.eye(k)]])
+    Bpen = np.block([[C1, Lk], [Rk.T, np.zeros((k, k))]])
+    ab = sla.eig(Apen, Bpen, right=False, homogeneous_eigvals=True)
     a, b = ab[0], ab[1]
     fin = np.abs(b) > 1e-12 * np.maximum(np.abs(a), 1e-300)
     z = a[fin] / b[fin]

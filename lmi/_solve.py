@@ -293,19 +293,22 @@ def lmi_delay_margin(problem: LmiProblem, alpha: float, *, h_start: float = 0.01
 
 
 def lmi_max_alpha(problem: LmiProblem, delay_s: float, *, alpha_cap: float,
-                  rel_tol: float = 1e-3, progress: bool = False) -> float:
+                  rel_tol: float = 1e-3, progress: bool = False, alpha_start: float = 0.0,
+                  cap_fails: bool = False) -> float:
     """Largest decay rate the LMI certifies at delay ``delay_s`` (bisection on the verdict).
 
     ``alpha_cap`` bounds the search: the exact decay rate ``-Re(rightmost root)`` is a valid cap
-    (the LMI cannot certify more).
+    (the LMI cannot certify more). ``alpha_start``: the lower end of the bracket (solved first:
+    0 when not certified there either); ``cap_fails``: the cap is known not to be certifiable
+    (e.g. it is the exact decay rate), so it is not solved.
     """
     ok = lambda a: problem.solve(delay_s, a).success  # noqa: E731
-    return _sweep(ok, 0.0, alpha_cap, rel_tol, progress, f"LMI decay rate (h={delay_s:g} s)",
-                  grow=False)
+    return _sweep(ok, alpha_start, alpha_cap, rel_tol, progress,
+                  f"LMI decay rate (h={delay_s:g} s)", grow=False, cap_fails=cap_fails)
 
 
 def _sweep(ok, start: float, cap: float, rel_tol: float, progress: bool, desc: str,
-           grow: bool = True) -> float:
+           grow: bool = True, cap_fails: bool = False) -> float:
     from formation_opt.core import Progress  # tqdm on a terminal, plain lines in a log
 
     bar = Progress(f"certify: {desc}", 12, enabled=progress, unit="LMI solves") \
@@ -334,11 +337,13 @@ def _sweep(ok, start: float, cap: float, rel_tol: float, progress: bool, desc: s
                     return 0.0
                 lo = 1e-6 * start
             return bisect_largest(ok, lo, hi, rtol=rel_tol, on_step=step)[0]
-        if ok(cap):
+        if not cap_fails and ok(cap):
             return cap
         lo = start
         if not ok(max(lo, 1e-9)):
-            return 0.0
+            if lo <= 0 or not ok(1e-9):
+                return 0.0
+            lo = 1e-9
         return bisect_largest(ok, lo, cap, rtol=rel_tol, on_step=step)[0]
     finally:
         if bar is not None:
