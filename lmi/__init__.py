@@ -15,6 +15,7 @@ from ._bessel_legendre import (
     verify_bessel_legendre,
 )
 from ._certify import Certification, certify
+from ._cli import run_certify
 from ._condition import Condition716, condition_716
 from ._exact import DelayMargin, Roots, characteristic_roots, delay_margin, rightmost_root
 from ._matrices import (
@@ -25,6 +26,7 @@ from ._matrices import (
     gains_from_system,
     make_gains,
 )
+from ._multidelay import MultiDelayRoots, multi_delay_margin, multi_delay_roots
 from ._simulate import decay_rate, simulate
 from ._solve import BlockLmiResult, LmiProblem, lmi_delay_margin, lmi_max_alpha
 from ._structure import Block, Decomposition, decompose
@@ -36,6 +38,8 @@ from ._theorem4 import (
     solve_theorem4,
     verify_certificate,
 )
+from ._threads import single_blas_thread
+from ._whole_system import DEFAULT_INERTIA_NOTE, WholeSystem, linearise, lumped_inertia
 
 __all__ = [
     "Gains", "DelaySystem", "make_gains", "gains_from_system", "delay_matrices", "delay_system",
@@ -49,6 +53,9 @@ __all__ = [
     "Certification", "certify", "appendix_b_P",
     "BesselLegendreProblem", "make_problem", "parse_method", "best_method", "phi_matrix",
     "verify_bessel_legendre",
+    "MultiDelayRoots", "multi_delay_roots", "multi_delay_margin",
+    "WholeSystem", "linearise", "lumped_inertia", "DEFAULT_INERTIA_NOTE",
+    "single_blas_thread", "run_certify",
 ]
 
 

@@ -19,14 +19,14 @@ def _whole_system(system, cert, delays_s, margins: bool, progress: bool):
                                  progress=progress)
     note = ""
     if any(r.inertia_assumed for r in res):
-        from lmi._whole_system import DEFAULT_INERTIA_NOTE
+        from lmi import DEFAULT_INERTIA_NOTE
         note = DEFAULT_INERTIA_NOTE
     return [r.to_json() for r in res], note
 
 
 def run_certify(args) -> int:
     """lmi's ``certify`` with the whole system (drones, cables, payload) per waypoint."""
-    from lmi._cli import run_certify as run
+    from lmi import run_certify as run
 
     return run(args, whole_system=_whole_system)
 
@@ -64,7 +64,13 @@ def run_tune(args) -> int:
     if args.out:
         atomic_write_text(args.out, "# formation-opt tune: " + res.message + "\n" + text)
     if args.report:
-        atomic_write_text(args.report, tune_markdown(system, res, args.objective))
+        fig = None
+        if res.step_seed is not None and res.step_tuned is not None:
+            from ._step import step_figure
+            fig = Path(args.report).with_name(Path(args.report).stem + "_step.png")
+            step_figure(fig, res.step_seed, res.step_tuned)
+        atomic_write_text(args.report, tune_markdown(system, res, args.objective,
+                                                     None if fig is None else fig.name))
     if not args.quiet:
         s, t = res.seed, res.tuned
         print(f"tune: {'IMPROVED' if res.success else 'NO CERTIFIED IMPROVEMENT'} ({res.message}; "
@@ -76,12 +82,18 @@ def run_tune(args) -> int:
         if res.simulated_decay_seed is not None and res.simulated_decay_tuned is not None:
             print(f"  simulated payload-push decay (MuJoCo): file {res.simulated_decay_seed:.4g} "
                   f"-> tuned {res.simulated_decay_tuned:.4g} 1/s")
+        if res.step_seed is not None and res.step_tuned is not None:
+            a, b = res.step_seed, res.step_tuned
+            print(f"  simulated {100 * a.step_m:g} cm step of the payload reference (MuJoCo): "
+                  f"settling {_opt(a.settling_time_s)} -> {_opt(b.settling_time_s)} s, "
+                  f"overshoot {a.overshoot_pct:.3g} -> {b.overshoot_pct:.3g} %, peak tension "
+                  f"{a.peak_tension_n:.4g} -> {b.peak_tension_n:.4g} N")
         if not args.out:
             print(text)
     return 0 if res.success else 1
 
 
-def tune_markdown(system, res, objective: str) -> str:
+def tune_markdown(system, res, objective: str, step_png: str | None = None) -> str:
     s, t = res.seed, res.tuned
     L = ["# Gain tuning (whole system)\n",
          f"**{'Improved' if res.success else 'No certified improvement'}**: {res.message}. "
@@ -94,9 +106,24 @@ def tune_markdown(system, res, objective: str) -> str:
          f"{t['condition_716_min_eig']:.6g} |",
          f"| decay of a 2 cm payload push, MuJoCo closed loop (1/s) | "
          f"{_opt(res.simulated_decay_seed)} | {_opt(res.simulated_decay_tuned)} |"]
+    a, b = res.step_seed, res.step_tuned
+    if a is not None and b is not None:
+        what = f"{100 * a.step_m:g} cm step of the payload reference along {'xyz'[a.axis]}"
+        L += [f"| {what}: rise time 10-90 % (s) | {_opt(a.rise_time_s)} | {_opt(b.rise_time_s)} |",
+              f"| {what}: settling time, 2 % band (s) | {_opt(a.settling_time_s)} | "
+              f"{_opt(b.settling_time_s)} |",
+              f"| {what}: overshoot (%) | {a.overshoot_pct:.3g} | {b.overshoot_pct:.3g} |",
+              f"| {what}: peak cable tension (N; static {a.static_tension_n:.4g}) | "
+              f"{a.peak_tension_n:.4g} | {b.peak_tension_n:.4g} |"]
+    else:
+        L.append("| step of the payload reference | n/a (simulator unavailable or run failed) | |")
     for k, (a, b) in enumerate(zip(s["rightmost"], t["rightmost"])):
         L.append(f"| rightmost root, waypoint {k} | {a.real:.5g} +- {abs(a.imag):.4g}i | "
                  f"{b.real:.5g} +- {abs(b.imag):.4g}i |")
+    if step_png:
+        L.append(f"\nStep of the payload reference, MuJoCo closed loop at waypoint 0 (the "
+                 f"drones' references move by the step: the translated formation):\n\n"
+                 f"![step response]({step_png})\n")
     L.append("\nFactors (K_p x, y, z; K_d x, y, z; K_p_ij; K_d_ij): "
              + ", ".join(f"{f:.4g}" for f in res.factors) + "\n")
     L.append("Controller section (drops into the system file):\n")

@@ -50,6 +50,8 @@ class TuneResult:
     family: str = "all"
     simulated_decay_seed: float | None = None
     simulated_decay_tuned: float | None = None
+    step_seed: object | None = None
+    step_tuned: object | None = None
 
 
 def _scaled(c, f):
@@ -61,9 +63,13 @@ def _scaled(c, f):
 
 
 def _evaluate(system: System, c, forms, T, objective: str) -> dict:
-    from lmi import condition_716, gains_from_system
-    from lmi._multidelay import multi_delay_margin, multi_delay_roots
-    from lmi._whole_system import linearise
+    from lmi import (
+        condition_716,
+        gains_from_system,
+        linearise,
+        multi_delay_margin,
+        multi_delay_roots,
+    )
 
     from ._whole_system import payload_inertia
 
@@ -103,11 +109,14 @@ def _certificate(system: System, c, T, alpha: float) -> tuple[bool, str]:
 def tune(system: System, *, delay_s: float | None = None, objective: str = "decay",
          alpha: float = 1.0, bounds: tuple[float, float] = (0.25, 4.0), max_evals: int = 400,
          time_limit_s: float = 45.0, formations=None, progress: bool = False,
-         simulate_push: bool = True, family: str = "all") -> TuneResult:
+         simulate_push: bool = True, family: str = "all", step_m: float = 0.05) -> TuneResult:
     """Search the gain factors (module docstring). Returns a :class:`TuneResult`.
 
-    With ``simulate_push`` the report also gets the decay of a 2 cm payload push in the MuJoCo
-    closed loop for the file's and the tuned gains (:func:`simulated_push_decay`).
+    With ``simulate_push`` the report also gets, for the file's and the tuned gains in the
+    MuJoCo closed loop at the first waypoint, the decay of a 2 cm payload push
+    (:func:`simulated_push_decay`) and the response to a ``step_m`` step of the payload
+    reference along x (:func:`formation_opt.analysis._step.simulated_step`: rise and settling
+    time, overshoot, peak cable tension).
     """
     from scipy.optimize import minimize
 
@@ -149,54 +158,60 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
         hist.append((f.copy(), s, ev))
         return s
 
-    seed_ev = _evaluate(system, c0, formations, T, objective)
-    k = len(free)
-    x0 = np.zeros(k)
-    try:
-        minimize(fun, x0, method="Nelder-Mead",
-                 bounds=[(math.log(lo), math.log(hi))] * k,
-                 options={"initial_simplex": np.vstack([x0] + [0.4 * np.eye(k)[i] for i in range(k)]),
-                          "xatol": 1e-3, "fatol": 1e-5, "maxfev": max_evals})
-    except _Stop:
-        pass
-    feas = [h for h in hist if h[2]["condition_716"]]
-    best = min(feas, key=lambda h: h[1]) if feas else (np.ones(8), score(seed_ev), seed_ev)
-    f_best = best[0]
-    cert_ok, meth = False, ""
-    for w in (1.0, 0.75, 0.5, 0.25, 0.0):  # towards the file's gains until certified
-        f = np.exp(w * np.log(f_best))
-        c = _scaled(c0, f)
-        ev = _evaluate(system, c, formations, T, objective) if w != 1.0 else best[2]
-        if not ev["condition_716"]:
-            continue
-        cert_ok, meth = _certificate(system, c, T, alpha)
-        if cert_ok:
-            f_best, best_ev = f, ev
-            break
-    else:
-        best_ev = seed_ev
-        f_best = np.ones(8)
-    c = _scaled(c0, f_best)
-    better = best_ev["decay_rate"] > seed_ev["decay_rate"] if objective == "decay" else \
-        best_ev["delay_margin_s"] > seed_ev["delay_margin_s"]
-    ok = bool(cert_ok and better)
-    msg = (f"tuned gains improve the {objective} and are certified ({meth})" if ok else
-           "no certified improvement found" if not cert_ok else
-           "certified, but no improvement over the file's gains")
-    ctrl = {"model": c.model, "kp": _gain_txt(c.kp, system.names),
-            "kd": _gain_txt(c.kd, system.names),
-            "kp_coupling": _pair_txt(c.kp_coupling, c.graph),
-            "kd_coupling": _pair_txt(c.kd_coupling, c.graph),
-            "delay": T.tolist() if len(set(T.tolist())) > 1 else float(T[0])}
-    if not np.allclose(c.graph + np.eye(system.n), 1.0):
-        ctrl["graph"] = c.graph.tolist()
-    res = TuneResult(ok, "optimal" if ok else "not_converged", msg, f_best, seed_ev, best_ev,
-                     ctrl, len(hist), 0.0, [(h[0].tolist(), h[1]) for h in hist], family=family)
-    if simulate_push:  # independent check in the nonlinear simulator (first waypoint)
-        res.simulated_decay_seed = simulated_push_decay(system, c0, formations[0])
-        res.simulated_decay_tuned = simulated_push_decay(system, c, formations[0])
-    res.seconds = time.perf_counter() - t0
-    return res
+    from lmi import single_blas_thread
+
+    with single_blas_thread():  # one BLAS thread: 2-10x on shared cores (lmi._threads)
+        seed_ev = _evaluate(system, c0, formations, T, objective)
+        k = len(free)
+        x0 = np.zeros(k)
+        try:
+            minimize(fun, x0, method="Nelder-Mead",
+                     bounds=[(math.log(lo), math.log(hi))] * k,
+                     options={"initial_simplex": np.vstack([x0] + [0.4 * np.eye(k)[i] for i in range(k)]),
+                              "xatol": 1e-3, "fatol": 1e-5, "maxfev": max_evals})
+        except _Stop:
+            pass
+        feas = [h for h in hist if h[2]["condition_716"]]
+        best = min(feas, key=lambda h: h[1]) if feas else (np.ones(8), score(seed_ev), seed_ev)
+        f_best = best[0]
+        cert_ok, meth = False, ""
+        for w in (1.0, 0.75, 0.5, 0.25, 0.0):  # towards the file's gains until certified
+            f = np.exp(w * np.log(f_best))
+            c = _scaled(c0, f)
+            ev = _evaluate(system, c, formations, T, objective) if w != 1.0 else best[2]
+            if not ev["condition_716"]:
+                continue
+            cert_ok, meth = _certificate(system, c, T, alpha)
+            if cert_ok:
+                f_best, best_ev = f, ev
+                break
+        else:
+            best_ev = seed_ev
+            f_best = np.ones(8)
+        c = _scaled(c0, f_best)
+        better = best_ev["decay_rate"] > seed_ev["decay_rate"] if objective == "decay" else \
+            best_ev["delay_margin_s"] > seed_ev["delay_margin_s"]
+        ok = bool(cert_ok and better)
+        msg = (f"tuned gains improve the {objective} and are certified ({meth})" if ok else
+               "no certified improvement found" if not cert_ok else
+               "certified, but no improvement over the file's gains")
+        ctrl = {"model": c.model, "kp": _gain_txt(c.kp, system.names),
+                "kd": _gain_txt(c.kd, system.names),
+                "kp_coupling": _pair_txt(c.kp_coupling, c.graph),
+                "kd_coupling": _pair_txt(c.kd_coupling, c.graph),
+                "delay": T.tolist() if len(set(T.tolist())) > 1 else float(T[0])}
+        if not np.allclose(c.graph + np.eye(system.n), 1.0):
+            ctrl["graph"] = c.graph.tolist()
+        res = TuneResult(ok, "optimal" if ok else "not_converged", msg, f_best, seed_ev, best_ev,
+                         ctrl, len(hist), 0.0, [(h[0].tolist(), h[1]) for h in hist], family=family)
+        if simulate_push:  # independent check in the nonlinear simulator (first waypoint)
+            res.simulated_decay_seed = simulated_push_decay(system, c0, formations[0])
+            res.simulated_decay_tuned = simulated_push_decay(system, c, formations[0])
+            from ._step import simulated_step
+            res.step_seed = simulated_step(system, c0, formations[0], step_m=step_m)
+            res.step_tuned = simulated_step(system, c, formations[0], step_m=step_m)
+        res.seconds = time.perf_counter() - t0
+        return res
 
 
 def _gain_txt(k, names):

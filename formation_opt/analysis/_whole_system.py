@@ -114,9 +114,7 @@ def whole_system_stability(system: System, *, alpha: float = 1.0, delays_s=None,
         Already solved formations (default: :func:`formation_opt.formation.solve_mission`).
     progress : bool
     """
-    from lmi._exact import delay_margin
-    from lmi._multidelay import multi_delay_margin, multi_delay_roots
-    from lmi._whole_system import linearise
+    from lmi import delay_margin, linearise, multi_delay_margin, multi_delay_roots
 
     if not system.waypoints:
         raise InputError("no waypoints: the whole-system analysis linearises about each "
