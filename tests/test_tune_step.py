@@ -57,10 +57,9 @@ def _linear_step(ws, n, step_m, axis, t_end, dt=1e-3):
 
 
 def test_simulated_step_matches_the_linearised_whole_system():
-    from lmi import linearise
-
     from formation_opt.formation import solve_mission
     from formation_opt.model import load_system
+    from lmi import linearise
 
     s = load_system(ROOT / "data" / "point_mass_ch8.yaml")
     fr = solve_mission(s).formations[0]

@@ -114,7 +114,13 @@ def whole_system_stability(system: System, *, alpha: float = 1.0, delays_s=None,
         Already solved formations (default: :func:`formation_opt.formation.solve_mission`).
     progress : bool
     """
-    from lmi import delay_margin, linearise, multi_delay_margin, multi_delay_roots
+    from lmi import (
+        delay_margin,
+        linearise,
+        multi_delay_margin,
+        multi_delay_roots,
+        single_blas_thread,
+    )
 
     if not system.waypoints:
         raise InputError("no waypoints: the whole-system analysis linearises about each "
@@ -126,38 +132,39 @@ def whole_system_stability(system: System, *, alpha: float = 1.0, delays_s=None,
     T = np.array(c.delay_s if delays_s is None else delays_s, float)
     J, assumed = payload_inertia(system)
     out = []
-    for k, (wp, fr) in enumerate(zip(system.waypoints, formations)):
-        name = wp.name or f"waypoint {k}"
-        if not fr.success:  # no verified formation: nothing to linearise about
-            out.append(WaypointStability(False, "not_analysed",
-                                         "formation not verified: " + fr.message, name,
-                                         complex(math.nan, math.nan), None, None, None, 0, False,
-                                         False, math.nan, 0.0, 0.0))
-            continue
-        t0 = time.perf_counter()
-        ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
-                       system.payload.attachments_m, fr.positions_m, fr.position_m, fr.rotation,
-                       fr.tensions_n, c.kp, c.kd, c.kp_coupling, c.kd_coupling, T, inertia=J,
-                       gravity=system.gravity)
-        roots = multi_delay_roots(ws.A0, ws.As, ws.taus, count=2, N0=4)
-        t1 = time.perf_counter()
-        dm, cap = None, (margin_cap_s if margins else None)
-        if margins and ws.taus:
-            if len(ws.taus) == 1:
-                m = delay_margin(ws.A0, ws.As[0])
-                dm = m.delay_s if m.stable_at_zero else 0.0
-                dm = None if not math.isfinite(dm) else float(dm)
-                cap = math.inf
-            else:
-                dm = multi_delay_margin(ws.A0, ws.As, ws.taus, h_cap=margin_cap_s)
-        elif margins:
-            cap = math.inf  # no delayed term at all
-        t2 = time.perf_counter()
-        r = roots.rightmost
-        ok = bool(fr.success and roots.converged)
-        msg = "formation verified, roots converged" if ok else "rightmost root did not converge"
-        out.append(WaypointStability(ok, "optimal" if ok else "not_converged", msg, name, r,
-                                     bool(r.real < -alpha), dm, cap, ws.dim, ws.rigid,
-                                     bool(assumed and ws.rigid), ws.equilibrium_residual_n,
-                                     t1 - t0, t2 - t1))
+    with single_blas_thread():  # one BLAS thread: 2-10x on shared cores (lmi._threads)
+        for k, (wp, fr) in enumerate(zip(system.waypoints, formations)):
+            name = wp.name or f"waypoint {k}"
+            if not fr.success:  # no verified formation: nothing to linearise about
+                out.append(WaypointStability(False, "not_analysed",
+                                             "formation not verified: " + fr.message, name,
+                                             complex(math.nan, math.nan), None, None, None, 0,
+                                             False, False, math.nan, 0.0, 0.0))
+                continue
+            t0 = time.perf_counter()
+            ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
+                           system.payload.attachments_m, fr.positions_m, fr.position_m, fr.rotation,
+                           fr.tensions_n, c.kp, c.kd, c.kp_coupling, c.kd_coupling, T, inertia=J,
+                           gravity=system.gravity)
+            roots = multi_delay_roots(ws.A0, ws.As, ws.taus, count=2, N0=4)
+            t1 = time.perf_counter()
+            dm, cap = None, (margin_cap_s if margins else None)
+            if margins and ws.taus:
+                if len(ws.taus) == 1:
+                    m = delay_margin(ws.A0, ws.As[0])
+                    dm = m.delay_s if m.stable_at_zero else 0.0
+                    dm = None if not math.isfinite(dm) else float(dm)
+                    cap = math.inf
+                else:
+                    dm = multi_delay_margin(ws.A0, ws.As, ws.taus, h_cap=margin_cap_s)
+            elif margins:
+                cap = math.inf  # no delayed term at all
+            t2 = time.perf_counter()
+            r = roots.rightmost
+            ok = bool(fr.success and roots.converged)
+            msg = "formation verified, roots converged" if ok else "rightmost root did not converge"
+            out.append(WaypointStability(ok, "optimal" if ok else "not_converged", msg, name, r,
+                                         bool(r.real < -alpha), dm, cap, ws.dim, ws.rigid,
+                                         bool(assumed and ws.rigid), ws.equilibrium_residual_n,
+                                         t1 - t0, t2 - t1))
     return out
