@@ -66,9 +66,7 @@ def ours(system, mode: str, k: int, seed: int) -> dict:
 def slsqp(system, k: int, seed: int) -> dict:
     sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs="all"))  # only for its starts
     rng = np.random.default_rng(seed)
-    large = system.n > 12
-    x0s = [sol.pattern_start(POS, R0) if large and i == 0 else sol.random_start(rng, POS, R0)
-           for i in range(k)]
+    x0s = [sol.multistart_start(i, rng, POS, R0) for i in range(k)]
     t = time.perf_counter()
     sl = SlsqpExact(system)
     build = time.perf_counter() - t

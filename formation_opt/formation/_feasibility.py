@@ -61,12 +61,11 @@ def necessary_conditions(system: System, position_m, rotation,
     r = s.payload.attachments_m
     L = s.cable_lengths_m
     ds = s.constraints.safe_distance_m
-    short = []                                   # one sentence for all pairs (aggregated)
-    for i in range(s.n):
-        for j in range(i + 1, s.n):
-            reach = float(np.linalg.norm(r[i] - r[j]) + L[i] + L[j])
-            if ds[i, j] > reach:
-                short.append((names[i], names[j], reach, float(ds[i, j])))
+    iu, ju = np.triu_indices(s.n, 1)             # one sentence for all pairs (aggregated)
+    reach_ij = np.linalg.norm(r[iu] - r[ju], axis=1) + L[iu] + L[ju]
+    short = [(names[i], names[j], float(rc), float(ds[i, j]))
+             for i, j, rc in zip(iu.tolist(), ju.tolist(), reach_ij)
+             if ds[i, j] > rc] if np.any(ds[iu, ju] > reach_ij) else []
     if len(short) == 1:
         a, b, reach, d = short[0]
         out.append(f"safe distance: {a} and {b} can be at most {reach:.3f} m apart on their "

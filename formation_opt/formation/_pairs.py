@@ -123,12 +123,17 @@ def close_left_out(system: System, positions_m, active, reach, factor: float = G
             if (int(i[k]), int(j[k])) in reach and (int(i[k]), int(j[k])) not in active}
 
 
-def initial_pairs(system: System, reach: frozenset) -> set:
-    """The starting active set: near attachments, and pairs close in the splayed patterns."""
+def near_pairs(system: System, reach: frozenset) -> set:
+    """Pairs whose attachment points are closer than their safe distance."""
     i, j, d = _pair_arrays(system)
     r = np.asarray(system.payload.attachments_m, float)
     near = np.linalg.norm(r[i] - r[j], axis=1) < d
-    out = {(int(i[k]), int(j[k])) for k in np.nonzero(near)[0]} & reach
+    return {(int(i[k]), int(j[k])) for k in np.nonzero(near)[0]} & reach
+
+
+def initial_pairs(system: System, reach: frozenset) -> set:
+    """The starting active set: near attachments, and pairs close in the splayed patterns."""
+    out = near_pairs(system, reach)
     q = pattern_positions(system, np.zeros(3), np.eye(3), PATTERN_TILT_DEG)
     out |= close_left_out(system, q, out, reach)
     q = pattern_start(system, np.zeros(3), np.eye(3))[:3 * system.n].reshape(-1, 3)

@@ -25,7 +25,16 @@ class SolverOptions:
         than a fresh start. ``None``: ``max(16, 4 n)`` (the problem gets more multimodal
         with n: at n = 8 about one random start in five reaches the best formation).
     refresh_starts : int
-        Fresh random starts a warm start is compared with at every later waypoint.
+        Fresh random starts a warm start is compared with at later waypoints (see
+        ``refresh_every``).
+    refresh_every, refresh_distance_m, refresh_angle_deg
+        When the comparison runs on the default warm path (``solve(warm=...)`` without an
+        explicit ``refresh``): always when the payload moved at least ``refresh_distance_m``
+        or turned at least ``refresh_angle_deg`` since the pose of the last comparison (or
+        multistart), otherwise at every ``refresh_every``-th warm solve. A better branch needs a
+        real change of pose to appear, and a cold comparison start costs about six warm solves
+        at n = 3 (docs/performance.md, "Large teams"); mission waypoints, which are far apart,
+        are always compared. ``refresh_every=1`` compares at every warm solve.
     seed : int
         Seed of every random choice: the multistart and refresh starts of the mission, the
         audit (``seed + 1``) and each trajectory continuation segment's fallback starts (its
@@ -61,6 +70,9 @@ class SolverOptions:
 
     starts: int | None = None
     refresh_starts: int = 1
+    refresh_every: int = 8
+    refresh_distance_m: float = 0.1
+    refresh_angle_deg: float = 5.0
     seed: int = 0
     max_tilt_deg: float = 60.0
     tol: float = 1e-9
@@ -90,6 +102,10 @@ class SolverOptions:
         if self.refresh_starts < 0:
             raise InputError(f"expected refresh_starts >= 0, got {self.refresh_starts}",
                              key="refresh_starts")
+        if self.refresh_every < 1 or not self.refresh_distance_m >= 0 \
+                or not self.refresh_angle_deg >= 0:
+            raise InputError("expected refresh_every >= 1, refresh_distance_m >= 0 and "
+                             "refresh_angle_deg >= 0", key="refresh_every")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or not 0 <= self.seed < 2 ** 32:
             raise InputError(f"expected a seed in [0, 2**32 - 1], got {self.seed!r}", key="seed")

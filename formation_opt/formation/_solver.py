@@ -26,8 +26,16 @@ from ._clearance import clearances, close_pairs
 from ._dynamic import Motion
 from ._feasibility import necessary_conditions
 from ._nlp import CompiledNLP, build_nlp, describe_violations, violations
-from ._pairs import close_left_out, initial_pairs, pattern_start, reach_pairs
+from ._pairs import (
+    GROW_FACTOR,
+    close_left_out,
+    initial_pairs,
+    near_pairs,
+    pattern_start,
+    reach_pairs,
+)
 from ._problem import FormationProblem, SolverOptions
+from ._spread import SPREAD_PAIR_FACTOR, outward_slopes, spread_start
 from ._verify import FormationCheck, verify_formation
 
 
@@ -168,9 +176,22 @@ class FormationSolver:
         # safe-distance pairs with an NLP row: None = all pairs; else the active set (_pairs)
         self.safe_pairs: set | None = None
         self.reach_pairs: frozenset = frozenset()
+        self._compared: tuple | None = None  # (position, rotation, warm solves since) of the
+        # last comparison with fresh starts (the refresh policy, SolverOptions.refresh_every)
+        self._spreads: dict = {}   # deterministic spread starts per payload rotation
         if self.options.active_pairs_for(system.n):
             self.reach_pairs = reach_pairs(system)
-            self.safe_pairs = initial_pairs(system, self.reach_pairs)
+            if system.n <= self.options.large_team:
+                self.safe_pairs = initial_pairs(system, self.reach_pairs)
+            else:
+                self.safe_pairs = near_pairs(system, self.reach_pairs)
+                # rows for every pair close in the two deterministic spread starts (level
+                # payload; translation does not change them), so that their solves need no
+                # growth round
+                for x0 in self._deterministic_spreads(np.zeros(3), np.eye(3)):
+                    self.safe_pairs |= close_left_out(system, x0[:3 * system.n].reshape(-1, 3),
+                                                      self.safe_pairs, self.reach_pairs,
+                                                      SPREAD_PAIR_FACTOR)
         self._nlps: dict = {}
         self.nlp: CompiledNLP = self._build()
         self.lower_bound_w, _ = vertical_lower_bound(system)
@@ -242,6 +263,42 @@ class FormationSolver:
         """
         return pattern_start(self.system, position_m, rotation)
 
+    def _deterministic_spreads(self, position_m, rotation) -> list[np.ndarray]:
+        """The two deterministic spread starts (from the staggered pattern and from a mild
+        outward splay); computed once per payload rotation and moved with the position."""
+        s = self.system
+        R = np.asarray(rotation, float)
+        key = np.round(R, 12).tobytes()
+        if key not in self._spreads:
+            z = np.zeros(3)
+            p = attachment_points(s, z, R)
+            c = pattern_start(s, z, R)[:3 * s.n].reshape(-1, 3) - p
+            h0 = [c[:, :2] / np.maximum(c[:, 2:3], 1e-3), outward_slopes(s, z, R)]
+            self._spreads[key] = [spread_start(s, z, R, h, self._spread_pairs()) for h in h0]
+        n = s.n
+        shift = np.concatenate([np.tile(np.asarray(position_m, float), n), np.zeros(n)])
+        return [x + shift for x in self._spreads[key]]
+
+    def _spread_pairs(self):
+        return self.reach_pairs if self.reach_pairs else reach_pairs(self.system)
+
+    def multistart_start(self, k: int, rng: np.random.Generator, position_m, rotation
+                         ) -> np.ndarray:
+        """The ``k``-th start of the multistart, shape (4 n,).
+
+        Small teams (``n <= options.large_team``): a random start (:meth:`random_start`).
+        Large teams: spread starts (``formation/_spread.py``): cables tilted just enough to keep
+        every pair apart, found from the staggered pattern (``k = 0``), from a mild outward
+        splay (``k = 1``) and from that splay with random slopes added (``k >= 2``, ``rng``).
+        """
+        s = self.system
+        if s.n <= self.options.large_team:
+            return self.random_start(rng, position_m, rotation)
+        if k < 2:
+            return self._deterministic_spreads(position_m, rotation)[k]
+        h0 = outward_slopes(s, position_m, rotation) + rng.normal(0.0, 0.3, (s.n, 2))
+        return spread_start(s, position_m, rotation, h0, self._spread_pairs())
+
     def transported(self, previous: FormationResult, position_m, rotation) -> np.ndarray:
         """``previous``'s solution moved rigidly with the payload to a new pose.
 
@@ -312,8 +369,9 @@ class FormationSolver:
             Payload orientation (identity by default).
         warm : FormationResult, optional
             A previous (nearby) solution: warm start from it, moved rigidly with the payload
-            (:meth:`transported`). It is compared with
-            ``options.refresh_starts`` fresh starts; the best verified candidate is kept, and a
+            (:meth:`transported`). It is compared with ``options.refresh_starts`` fresh starts
+            (when the pose moved far enough since the last comparison, or at every
+            ``options.refresh_every``-th warm solve); the best verified candidate is kept, and a
             full multistart runs only when the warm start fails (or, with
             ``options.fresh_better="multistart"``, also when a fresh start lands lower).
         starts : int, optional
@@ -324,7 +382,7 @@ class FormationSolver:
             Among equally good candidates keep the one closest to these (default: ``warm``'s
             positions moved rigidly with the payload, i.e. the closest in payload coordinates).
         refresh : int, optional
-            Fresh starts to compare a warm start with (default ``options.refresh_starts``);
+            Fresh starts to compare a warm start with, always (default: the policy above);
             0 for pure continuation along a densely sampled path.
         motion : Motion, optional
             The payload's acceleration and inertial moment and the drones' accelerations the
@@ -365,8 +423,9 @@ class FormationSolver:
         if not need_multistart:
             a = self._run("warm", warm_x, par, warm.lam_g, warm.lam_x, origin="warm")
             attempts.append(a)
+            n_fresh = self._refresh_count(pos, R) if refresh is None else refresh
             fresh = [self._run("cold", self.random_start(rng, pos, R), par, origin="fresh")
-                     for _ in range(self.options.refresh_starts if refresh is None else refresh)]
+                     for _ in range(n_fresh)]
             attempts.extend(fresh)
             better = [f for f in fresh if f.good and f.cost < a.cost * (1 - self.options.same_cost_rtol)]
             if not a.good and motion is not None:
@@ -381,10 +440,10 @@ class FormationSolver:
             if not a.good or (better and self.options.fresh_better == "multistart"):
                 need_multistart = True
         if need_multistart:
-            large = self.system.n > self.options.large_team
-            for k in range(starts):
-                x0 = (self.pattern_start(pos, R) if large and k == 0
-                      else self.random_start(rng, pos, R))
+            self._compared = (pos, R, 0)
+            x0s = [self.multistart_start(k, rng, pos, R) for k in range(starts)]
+            self._cover_starts(x0s)
+            for x0 in x0s:
                 attempts.append(self._run("cold", x0, par, origin="multistart"))
         self._complete_safe_pairs(attempts, par, pos, R)
         if self._add_clearance_rows(attempts, pos, R):   # a cable came too close: re-solve
@@ -392,7 +451,33 @@ class FormationSolver:
                               previous_positions_m=previous_positions_m, refresh=refresh)
         return self._pick(attempts, pos, R, par, prev, t0)
 
+    def _refresh_count(self, pos, R) -> int:
+        """Fresh comparison starts of a default warm solve (SolverOptions.refresh_every)."""
+        o = self.options
+        if self._compared is not None and o.refresh_every > 1:
+            p0, R0, since = self._compared
+            turn = np.degrees(np.arccos(np.clip((np.trace(R @ R0.T) - 1.0) / 2.0, -1.0, 1.0)))
+            if (np.linalg.norm(pos - p0) < o.refresh_distance_m and turn < o.refresh_angle_deg
+                    and since + 1 < o.refresh_every):
+                self._compared = (p0, R0, since + 1)
+                return 0
+        self._compared = (pos, R, 0)
+        return o.refresh_starts
+
     # ------------------------------------------------------------------ active safe pairs
+    def _cover_starts(self, x0s) -> None:
+        """Large teams: give every pair close in any start a row before solving (one rebuild
+        at most), so that IPOPT does not run through a left-out pair on its way."""
+        if self.safe_pairs is None or self.system.n <= self.options.large_team:
+            return
+        new: set = set()
+        for x0 in x0s:
+            new |= close_left_out(self.system, x0[:3 * self.system.n].reshape(-1, 3),
+                                  self.safe_pairs | new, self.reach_pairs, SPREAD_PAIR_FACTOR)
+        if new:
+            self.safe_pairs |= new
+            self.nlp = self._build()
+
     def _complete_safe_pairs(self, attempts, par, pos, R, max_rounds: int = 20) -> None:
         """Grow the active set until no converged attempt violates a left-out pair.
 
@@ -402,6 +487,7 @@ class FormationSolver:
         """
         if self.safe_pairs is None:
             return
+        large = self.system.n > self.options.large_team
         check_clearance = (self.system.constraints.cable_clearance_m > 0
                            or np.any(self.system.rotor_radii_m))
         for _ in range(max_rounds):
@@ -411,8 +497,9 @@ class FormationSolver:
                     continue
                 add, add_clr = set(), set()
                 if "safe_distance" in a.verification.failed:
+                    # large teams: a wider margin, so that fewer rounds (rebuilds) are needed
                     add = close_left_out(self.system, a.physics.positions_m, self.safe_pairs,
-                                         self.reach_pairs)
+                                         self.reach_pairs, 1.6 if large else GROW_FACTOR)
                 if check_clearance and "cable_clearance" in a.verification.failed:
                     # large teams: cable pairs that came close are added here too, and only the
                     # offending candidate is solved again (not the whole multistart)
