@@ -81,19 +81,39 @@ def slsqp(system, k: int, seed: int) -> dict:
 
 
 def warm_n3(repeat: int) -> dict:
+    """The warm path at n = 3: default policy, no comparison, and a comparison at every call."""
     s = fo.load_system(ROOT / "data" / "point_mass_ch8.yaml")
-    sol = fo.FormationSolver(s)
-    a = sol.solve([0, 0, 0.6])
     out = {}
-    for name, kw in (("default", {}), ("refresh0", {"refresh": 0})):
-        ts = []
+    for name, kw in (("default", {}), ("refresh0", {"refresh": 0}), ("refresh1", {"refresh": 1})):
+        sol = fo.FormationSolver(s)
+        a = sol.solve([0, 0, 0.6])
+        ts, fresh = [], 0
         for k in range(repeat):
             t = time.perf_counter()
             b = sol.solve([0.01 * (k % 5), 0, 0.6], warm=a, **kw)
             ts.append(time.perf_counter() - t)
+            fresh += b.n_starts - 1
             assert b.success
         out[name + "_min_ms"] = 1e3 * min(ts)
         out[name + "_median_ms"] = 1e3 * float(np.median(ts))
+        out[name + "_mean_ms"] = 1e3 * float(np.mean(ts))
+        out[name + "_fresh_starts"] = fresh
+    return out
+
+
+def pool(n: int, k: int, seed: int) -> dict:
+    """The multistart of k starts at size n on 1 and on 2 worker processes, same run."""
+    s = no_clearance(make_system(n))
+    out = {"n": n, "starts": k}
+    for w in (1, 2):
+        sol = fo.FormationSolver(s, fo.SolverOptions(seed=seed, workers=w))
+        sol.solve(POS, R0, starts=2)        # pool start-up and the workers' NLP builds, untimed
+        t = time.perf_counter()
+        r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
+        out[f"workers{w}_s"] = time.perf_counter() - t
+        out[f"workers{w}_cost_w"] = r.cost_w if r.success else float("nan")
+        sol.close()
+    out["speedup"] = out["workers1_s"] / out["workers2_s"]
     return out
 
 
@@ -103,6 +123,7 @@ def main(argv=None) -> int:
     ap.add_argument("--all-max", type=int, default=100, help="largest n for the all-pairs path")
     ap.add_argument("--slsqp-max", type=int, default=50, help="largest n for SLSQP exact")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pool", action="store_true", help="also 1 against 2 worker processes")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
     rows = []
@@ -125,11 +146,14 @@ def main(argv=None) -> int:
               f"{f(full, 'time_s', '8.3f'):>8} {f(full, 'cost_w', '11.4f'):>11} "
               f"{f(full, 'safe_rows', '5d'):>5} | {f(sq, 'time_s', '9.3f'):>9} "
               f"{f(sq, 'cost_w', '11.4f'):>11} | {r_all:6.2f} {r_sq:6.2f}", flush=True)
-    w = warm_n3(30)
+    w = warm_n3(40)
     print("warm path n = 3:", {k: round(v, 3) for k, v in w.items()}, flush=True)
+    pl = [pool(n, k, a.seed) for n, k in ((10, 32), (50, 8))] if a.pool else []
+    for r in pl:
+        print("pool:", {k: round(v, 3) for k, v in r.items()}, flush=True)
     out = Path(a.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows, "warm_n3": w}, indent=1))
+    out.write_text(json.dumps({"rows": rows, "warm_n3": w, "pool": pl}, indent=1))
     print("wrote", out)
     return 0
 

@@ -55,14 +55,20 @@ class SolverOptions:
         rows, a dense position Hessian). ``"active"``: only pairs that can come close (an
         active set grown from the cable reach, a geometric pattern and every solution that
         broke a left-out pair; the answer is still verified against all pairs).
-        ``"auto"``: ``"active"`` for teams larger than ``large_team``, else ``"all"``. The
-        default is ``"all"``: measured in ``bench/bench_scale.py`` the active set is not yet
-        faster or better at n = 20 and 50 (docs/performance.md, "Large teams"), so it is opt-in.
+        ``"auto"`` (the default): ``"active"`` for teams larger than ``large_team``, else
+        ``"all"`` (measured in ``bench/bench_scale.py``: with the spread starts the active set
+        is faster at n = 20 and 50 and lands equal or lower; docs/performance.md, "Large
+        teams").
     large_team : int
         Teams larger than this are "large": active safe-distance pairs (``"auto"``), a
         deterministic splayed pattern as the first start and at most ``max_starts`` starts.
     max_starts : int
         Cap of the default multistart size for large teams.
+    workers : int
+        Processes solving the starts of a multistart (a ``concurrent.futures`` process pool,
+        started on first use; ``FormationSolver.close()`` stops it). 1: in-process (the
+        default); 0: every core. Results are identical for any value (each start is
+        independent and every answer is verified in the calling process).
     fresh_better : {"keep", "multistart"}
         When a fresh comparison start beats the warm one: keep the better candidate
         (``"keep"``) or run the whole multistart (``"multistart"``, the former policy).
@@ -79,10 +85,11 @@ class SolverOptions:
     max_iter: int = 500
     same_cost_rtol: float = 1e-6
     ipopt: dict = field(default_factory=dict)
-    safe_pairs: str = "all"
+    safe_pairs: str = "auto"
     large_team: int = 12
     max_starts: int = 64
     fresh_better: str = "keep"
+    workers: int = 1
 
     def starts_for(self, n: int) -> int:
         """Multistart size for a team of ``n`` drones (``max(16, 4 n)``, at most ``max_starts``
@@ -115,6 +122,10 @@ class SolverOptions:
         if self.fresh_better not in ("keep", "multistart"):
             raise InputError(f"expected fresh_better 'keep' or 'multistart', got "
                              f"{self.fresh_better!r}", key="fresh_better")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, (int, np.integer)) \
+                or self.workers < 0:
+            raise InputError(f"expected workers >= 0 (0: every core), got {self.workers!r}",
+                             key="workers")
         if self.max_starts < 1 or self.large_team < 0:
             raise InputError("expected max_starts >= 1 and large_team >= 0", key="max_starts")
         if not 0 < self.max_tilt_deg < 90:

@@ -34,6 +34,7 @@ from ._pairs import (
     pattern_start,
     reach_pairs,
 )
+from ._pool import StartPool, resolve_workers
 from ._problem import FormationProblem, SolverOptions
 from ._spread import SPREAD_PAIR_FACTOR, outward_slopes, spread_start
 from ._verify import FormationCheck, verify_formation
@@ -168,6 +169,7 @@ class FormationSolver:
         if options is not None and not isinstance(options, SolverOptions):
             raise InputError(f"expected SolverOptions or None, got {type(options).__name__}",
                              key="options")
+        self._pool = None     # process pool of the multistart (options.workers > 1)
         self.on_solve = None  # optional callable, called after every IPOPT run (progress)
         self.system = system
         self.options = options or SolverOptions()
@@ -323,18 +325,55 @@ class FormationSolver:
             kw.update(lam_g0=lam_g, lam_x0=lam_x)
         sol = solver(**kw)
         st = solver.stats()
+        raw = {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
+               "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
+               "return_status": str(st.get("return_status", "unknown")),
+               "iter_count": int(st.get("iter_count", 0))}
+        return self._attempt(raw, par, origin)
+
+    def _attempt(self, raw: dict, par, origin: str) -> _Attempt:
+        """An attempt from IPOPT's raw answer (in-process or from a pool worker), verified."""
         if self.on_solve is not None:
             self.on_solve()
-        backend = str(st.get("return_status", "unknown"))
+        backend = raw["return_status"]
         status = map_status(IPOPT_STATUS, backend, "IPOPT")
-        x = np.asarray(sol["x"]).ravel()
-        att = _Attempt(x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
-                       cost=float(sol["f"]), status=status, backend_status=backend,
-                       iterations=int(st.get("iter_count", 0)), verification=None, origin=origin)
+        att = _Attempt(x=raw["x"], lam_g=raw["lam_g"], lam_x=raw["lam_x"], cost=raw["f"],
+                       status=status, backend_status=backend, iterations=raw["iter_count"],
+                       verification=None, origin=origin)
         if status.success:
-            att.physics = self._physics(x, par)
+            att.physics = self._physics(att.x, par)
             att.verification = att.physics.verification
         return att
+
+    def _run_cold_many(self, x0s, par, origin: str) -> list[_Attempt]:
+        """Cold starts, on the process pool when ``options.workers`` asks for more than one."""
+        w = min(resolve_workers(self.options.workers), len(x0s))
+        if w <= 1:
+            return [self._run("cold", x0, par, origin=origin) for x0 in x0s]
+        if self._pool is None or self._pool.workers < w:
+            self.close()
+            self._pool = StartPool(self.problem, self.options, w)
+        key = (frozenset(self.clearance_pairs),
+               None if self.safe_pairs is None else frozenset(self.safe_pairs))
+        return [self._attempt(raw, par, origin) for raw in self._pool.map(key, x0s, par)]
+
+    def close(self) -> None:
+        """Stop the process pool of the multistart, if one was started."""
+        if getattr(self, "_pool", None) is not None:
+            self._pool.close()
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
 
     def _physics(self, x: np.ndarray, par: np.ndarray) -> _Physics:
         """Thrusts, eq. 8.2 references and the independent verification of ``x``.
@@ -443,8 +482,7 @@ class FormationSolver:
             self._compared = (pos, R, 0)
             x0s = [self.multistart_start(k, rng, pos, R) for k in range(starts)]
             self._cover_starts(x0s)
-            for x0 in x0s:
-                attempts.append(self._run("cold", x0, par, origin="multistart"))
+            attempts.extend(self._run_cold_many(x0s, par, "multistart"))
         self._complete_safe_pairs(attempts, par, pos, R)
         if self._add_clearance_rows(attempts, pos, R):   # a cable came too close: re-solve
             return self.solve(position_m, rotation, warm=warm, starts=starts, rng=rng,

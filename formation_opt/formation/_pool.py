@@ -1,0 +1,68 @@
+"""The multistart on every idle core: a process pool of IPOPT workers.
+
+Each worker process receives the :class:`FormationProblem` and the :class:`SolverOptions` once
+(pool initializer) and builds the NLP of a row set (safe-distance and clearance pairs) the
+first time a start needs it, then keeps it, so a worker builds each NLP once per system
+structure. A task is one cold start: ``(rows key, x0, parameter)`` in, IPOPT's raw answer out.
+The main process maps the status and verifies every answer itself (``verify_formation``), as
+for a start solved in-process, so the pool changes where IPOPT runs, never what is accepted.
+
+``concurrent.futures.ProcessPoolExecutor`` (standard library) is used rather than Dask here:
+the multistart of one waypoint is short-lived and local; Dask is for studies across machines.
+The ``fork`` start method is used where available (workers inherit the imported CasADi, so a
+pool is ready in tens of milliseconds); elsewhere ``spawn``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+_WORKER: dict = {}
+
+
+def _init(problem, options) -> None:
+    _WORKER.clear()
+    _WORKER.update(problem=problem, options=options, nlps={})
+
+
+def _solve(key, x0, par) -> dict:
+    from ._nlp import build_nlp
+
+    nlps = _WORKER["nlps"]
+    if key not in nlps:
+        nlps[key] = build_nlp(_WORKER["problem"], _WORKER["options"], key[0], key[1])
+    nlp = nlps[key]
+    sol = nlp.cold(x0=x0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    st = nlp.cold.stats()
+    return {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
+            "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
+            "return_status": str(st.get("return_status", "unknown")),
+            "iter_count": int(st.get("iter_count", 0)), "pid": os.getpid()}
+
+
+def resolve_workers(workers: int) -> int:
+    """``workers`` as a count: 0 means every core (``os.cpu_count()``)."""
+    return max(1, os.cpu_count() or 1) if workers == 0 else int(workers)
+
+
+class StartPool:
+    """A lazily started process pool solving cold starts of one problem."""
+
+    def __init__(self, problem, options, workers: int):
+        self.workers = workers
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        self._ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init,
+                                       initargs=(problem, options))
+
+    def map(self, key, x0s, par) -> list[dict]:
+        """IPOPT's raw answers for the starts ``x0s`` (in order)."""
+        futs = [self._ex.submit(_solve, key, np.asarray(x0, float), np.asarray(par, float))
+                for x0 in x0s]
+        return [f.result() for f in futs]
+
+    def close(self) -> None:
+        self._ex.shutdown(wait=True, cancel_futures=True)
