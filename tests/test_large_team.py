@@ -90,3 +90,46 @@ def test_bad_safe_pairs_option_is_an_input_error():
     s = fo.load_system(DATA / "point_mass_ch8.yaml")
     with pytest.raises(fo.InputError, match="safe_pairs"):
         fo.FormationSolver(s, fo.SolverOptions(safe_pairs="all")).set_safe_pairs([])
+
+
+def test_spread_start_keeps_every_pair_apart_on_the_cable_spheres():
+    """The spread start of a large team: each drone at its cable length from its attachment,
+    above it, and every pair (all of them, numpy here) at least its safe distance apart."""
+    s = random_team(24, seed=3)
+    sol = fo.FormationSolver(s)
+    pos, R = np.array([0.0, 0.0, 1.0]), np.eye(3)
+    x0 = sol.multistart_start(0, np.random.default_rng(0), pos, R)
+    q = x0[:3 * s.n].reshape(-1, 3)
+    p = pos + np.asarray(s.payload.attachments_m) @ R.T
+    assert np.allclose(np.linalg.norm(q - p, axis=1), s.cable_lengths_m, atol=1e-12)
+    assert np.all(q[:, 2] > p[:, 2])
+    assert min_gap(s, q) > -0.01 * 0.6          # within 1 % of d (a penalty, margin 5 %)
+    # and the solve from such starts is verified against all pairs
+    r = sol.solve(pos, R, starts=2)
+    assert r.success and min_gap(s, r.positions_m) > -1e-6
+
+
+def test_multistart_on_two_processes_equals_in_process():
+    s = fo.load_system(DATA / "rigid_plate_4.yaml")
+    w = s.waypoints[1]
+    a = fo.FormationSolver(s, fo.SolverOptions(starts=6, seed=3)).solve(w.position_m, w.rotation)
+    with fo.FormationSolver(s, fo.SolverOptions(starts=6, seed=3, workers=2)) as sol:
+        b = sol.solve(w.position_m, w.rotation)
+        assert sol._pool is not None                 # the starts really went to the pool
+    assert a.success and b.success and b.n_starts == a.n_starts == 6
+    assert b.cost_w == a.cost_w
+    assert np.array_equal(a.positions_m, b.positions_m)
+    with pytest.raises(fo.InputError, match="workers"):
+        fo.SolverOptions(workers=-1)
+
+
+def test_warm_comparison_policy():
+    """Fresh comparison starts: at every refresh_every-th warm solve near the last compared
+    pose, and always after a move of at least refresh_distance_m."""
+    s = fo.load_system(DATA / "point_mass_ch8.yaml")
+    sol = fo.FormationSolver(s, fo.SolverOptions(refresh_every=3, refresh_distance_m=0.1))
+    a = sol.solve([0, 0, 0.6])
+    near = [sol.solve([0.01 * k, 0, 0.6], warm=a).n_starts for k in range(1, 7)]
+    assert near == [1, 1, 2, 1, 1, 2]            # warm only, warm only, warm + 1 fresh, ...
+    assert sol.solve([0.3, 0, 0.6], warm=a).n_starts == 2           # moved 0.3 m: compared
+    assert sol.solve([0.31, 0, 0.6], warm=a, refresh=0).n_starts == 1  # explicit: obeyed

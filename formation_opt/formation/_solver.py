@@ -8,11 +8,11 @@ a formation that fails the check has a failing status whatever IPOPT said.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
-from ..core import IPOPT_STATUS, InputError, Status, deprecated_alias, map_status
+from ..core import IPOPT_STATUS, InputError, Status, map_status
 from ..model import (
     System,
     attachment_points,
@@ -36,116 +36,9 @@ from ._pairs import (
 )
 from ._pool import StartPool, resolve_workers
 from ._problem import FormationProblem, SolverOptions
+from ._result import FormationResult, _Attempt, _Physics  # noqa: F401  (FormationResult re-exported)
 from ._spread import SPREAD_PAIR_FACTOR, outward_slopes, spread_start
-from ._verify import FormationCheck, verify_formation
-
-
-@dataclass(frozen=True, eq=False)
-class FormationResult:
-    """One waypoint's formation (scipy.optimize style: fixed fields).
-
-    Attributes
-    ----------
-    success : bool
-        Converged *and* independently verified (``status.success``).
-    status : Status
-        IPOPT's status mapped (``OPTIMAL``, ``OPTIMAL_INACCURATE``, ``INFEASIBLE``,
-        ``NOT_CONVERGED``, ...); ``VERIFICATION_FAILED`` when IPOPT claimed success but
-        :func:`verify_formation` did not confirm the formation.
-    message : str
-    position_m : ndarray, shape (3,)
-        Payload position asked for.
-    rotation : ndarray, shape (3, 3)
-        Payload orientation asked for.
-    positions_m : ndarray, shape (n, 3)
-        Predicted steady-state drone positions ``q_i``.
-    references_m : ndarray, shape (n, 3)
-        References to command (eq. 8.2 offsets for ``pd``; ``q_i`` for ``integral``).
-    tensions_n : ndarray, shape (n,)
-    thrusts_n : ndarray, shape (n, 3)
-        Thrust vectors ``mu_i``.
-    power_w : ndarray, shape (n,)
-    cost_w : float
-        Total hover power ``sum xi ||mu_i||^1.5``.
-    lower_bound_w : float
-        All-vertical lower bound (docs/model.md).
-    verification : FormationCheck or None
-        The independent numpy check (None when no candidate converged).
-    solve_time_s : float
-        Wall time of this waypoint, all starts included.
-    n_starts : int
-        Starts tried (warm, fresh and multistart).
-    n_iterations : int
-        IPOPT iterations of the kept start.
-    backend_status : str
-        IPOPT's return status of the kept start.
-    origin : str
-        "warm", "fresh" (the one fresh start a warm start is compared with), "multistart"
-        or "precheck".
-    violated : list of (violation, constraint, drones)
-        For failures: the constraints violated at IPOPT's least-infeasible point.
-    """
-
-    success: bool
-    status: Status
-    message: str
-    position_m: np.ndarray
-    rotation: np.ndarray
-    positions_m: np.ndarray
-    references_m: np.ndarray
-    tensions_n: np.ndarray
-    thrusts_n: np.ndarray
-    power_w: np.ndarray
-    cost_w: float
-    lower_bound_w: float
-    verification: FormationCheck | None
-    solve_time_s: float
-    n_starts: int
-    n_iterations: int = 0
-    backend_status: str = ""
-    origin: str = ""
-    violated: list = field(default_factory=list)
-    x: np.ndarray | None = None
-    lam_g: np.ndarray | None = None
-    lam_x: np.ndarray | None = None
-    motion: Motion | None = None  # what a moving formation carries (None: at rest)
-
-    starts_tried = deprecated_alias("n_starts", "starts_tried")
-    iterations = deprecated_alias("n_iterations", "iterations")
-
-    @property
-    def gap(self) -> float:
-        """Relative gap to the all-vertical lower bound, ``cost / bound - 1``."""
-        return self.cost_w / self.lower_bound_w - 1.0 if self.lower_bound_w > 0 else float("nan")
-
-
-@dataclass(frozen=True)
-class _Physics:
-    """Everything derived from one solution vector, computed (and verified) once."""
-
-    positions_m: np.ndarray
-    tensions_n: np.ndarray
-    thrusts_n: np.ndarray
-    references_m: np.ndarray
-    verification: FormationCheck
-
-
-@dataclass
-class _Attempt:
-    x: np.ndarray
-    lam_g: np.ndarray
-    lam_x: np.ndarray
-    cost: float
-    status: Status
-    backend_status: str
-    iterations: int
-    verification: FormationCheck | None
-    origin: str
-    physics: _Physics | None = None
-
-    @property
-    def good(self) -> bool:
-        return self.status.success and self.verification is not None and self.verification.success
+from ._verify import verify_formation
 
 
 class FormationSolver:

@@ -33,7 +33,7 @@ _RHO = (10.0, 100.0, 1e3, 1e4)
 
 
 def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7,
-           ftol: float = 1e-10) -> np.ndarray:
+           ftol: float = 1e-7) -> np.ndarray:
     x = x0.copy()
     f, g = fg(x)
     S: list[np.ndarray] = []
@@ -76,7 +76,7 @@ def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7
 
 
 def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
-                 margin: float = SPREAD_MARGIN, maxiter: int = 400) -> np.ndarray:
+                 margin: float = SPREAD_MARGIN, maxiter: int = 200) -> np.ndarray:
     """Spread start ``x = [q (3n), T (n)]`` from initial horizontal slopes ``slopes0``.
 
     Parameters
