@@ -30,6 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from _slsqp_baseline import SlsqpFormation  # noqa: E402
 from _slsqp_exact import SlsqpExact  # noqa: E402
 from bench_formation import judge, make_system  # noqa: E402
 
@@ -63,12 +64,12 @@ def ours(system, mode: str, k: int, seed: int) -> dict:
             "n_starts": r.n_starts, "iterations_kept": r.n_iterations}
 
 
-def slsqp(system, k: int, seed: int) -> dict:
+def slsqp(system, k: int, seed: int, exact: bool = True) -> dict:
     sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs="all"))  # only for its starts
     rng = np.random.default_rng(seed)
     x0s = [sol.multistart_start(i, rng, POS, R0) for i in range(k)]
     t = time.perf_counter()
-    sl = SlsqpExact(system)
+    sl = SlsqpExact(system) if exact else SlsqpFormation(system)
     build = time.perf_counter() - t
     t = time.perf_counter()
     res = [sl.solve(x0, POS, R0) for x0 in x0s]
@@ -123,6 +124,8 @@ def main(argv=None) -> int:
     ap.add_argument("--all-max", type=int, default=100, help="largest n for the all-pairs path")
     ap.add_argument("--slsqp-max", type=int, default=50, help="largest n for SLSQP exact")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fd-max", type=int, default=0,
+                    help="largest n for the finite-difference SLSQP baseline (0: none)")
     ap.add_argument("--pool", action="store_true", help="also 1 against 2 worker processes")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
@@ -135,7 +138,12 @@ def main(argv=None) -> int:
         act = ours(s, "auto", k, a.seed)
         full = ours(s, "all", k, a.seed) if n <= a.all_max else None
         sq = slsqp(s, k, a.seed) if n <= a.slsqp_max else None
-        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "slsqp_exact": sq}
+        fd = slsqp(s, k, a.seed, exact=False) if n <= a.fd_max else None
+        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "slsqp_exact": sq,
+               "slsqp_fd": fd}
+        if fd:
+            print(f"     SLSQP finite differences: {fd['time_s']:.3f} s, {fd['cost_w']:.4f} W, "
+                  f"{fd['time_s'] / act['time_s']:.1f}x the active path", flush=True)
         rows.append(row)
 
         def f(r, key, fmt):
