@@ -19,14 +19,21 @@ judged by ``verify_formation`` against ALL pairs. Also the default warm path at 
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
-import json
-import sys
+import os
+
+# One BLAS thread (before numpy loads): scipy's SLSQP and L-BFGS-B call OpenBLAS for tiny dense
+# products, and its spinning threads made them 10-80x slower on the loaded 2-core machine, which
+# would flatter every ratio against SLSQP. Export OPENBLAS_NUM_THREADS yourself to override.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
 import time
 from pathlib import Path
 
-import numpy as np
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))

@@ -165,6 +165,10 @@ def build_nlp(problem: FormationProblem, options: SolverOptions,
             "ipopt.tol": options.tol, "ipopt.max_iter": options.max_iter,
             "ipopt.constr_viol_tol": 1e-9, "ipopt.acceptable_tol": 1e-6,
             "ipopt.acceptable_iter": 10, "error_on_fail": False}
+    if n > options.large_team:
+        # large teams: the adaptive barrier update (measured at n = 30 and 50 from the spread
+        # starts: equal or lower minima than the monotone default, bench/bench_scale.py)
+        base["ipopt.mu_strategy"] = "adaptive"
     base.update({f"ipopt.{k}": v for k, v in options.ipopt.items()})
     warm_opts = dict(base)
     warm_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,

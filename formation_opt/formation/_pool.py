@@ -44,6 +44,12 @@ def _solve(key, x0, par) -> dict:
             "iter_count": int(st.get("iter_count", 0)), "pid": os.getpid()}
 
 
+def _spread(pos, R, h0, pairs) -> np.ndarray:
+    from ._spread import spread_start
+
+    return spread_start(_WORKER["problem"].system, pos, R, h0, pairs)
+
+
 def resolve_workers(workers: int) -> int:
     """``workers`` as a count: 0 means every core (``os.cpu_count()``)."""
     return max(1, os.cpu_count() or 1) if workers == 0 else int(workers)
@@ -62,6 +68,11 @@ class StartPool:
         """IPOPT's raw answers for the starts ``x0s`` (in order)."""
         futs = [self._ex.submit(_solve, key, np.asarray(x0, float), np.asarray(par, float))
                 for x0 in x0s]
+        return [f.result() for f in futs]
+
+    def spreads(self, pos, R, slopes, pairs) -> list[np.ndarray]:
+        """Spread starts (``_spread.spread_start``) from the initial slopes ``slopes``."""
+        futs = [self._ex.submit(_spread, pos, R, h0, pairs) for h0 in slopes]
         return [f.result() for f in futs]
 
     def close(self) -> None:

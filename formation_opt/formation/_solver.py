@@ -191,8 +191,22 @@ class FormationSolver:
             return self.random_start(rng, position_m, rotation)
         if k < 2:
             return self._deterministic_spreads(position_m, rotation)[k]
-        h0 = outward_slopes(s, position_m, rotation) + rng.normal(0.0, 0.3, (s.n, 2))
-        return spread_start(s, position_m, rotation, h0, self._spread_pairs())
+        return spread_start(s, position_m, rotation, self._random_slopes(rng, position_m, rotation),
+                            self._spread_pairs())
+
+    def _random_slopes(self, rng, position_m, rotation) -> np.ndarray:
+        n = self.system.n
+        return outward_slopes(self.system, position_m, rotation) + rng.normal(0.0, 0.3, (n, 2))
+
+    def _multistart_starts(self, starts: int, rng, pos, R) -> list[np.ndarray]:
+        """The starts ``multistart_start(k)`` for ``k < starts``; a large team's random spread
+        starts are computed on the pool when there is one (same draws, same order)."""
+        w = min(resolve_workers(self.options.workers), starts)
+        if self.system.n <= self.options.large_team or starts <= 2 or w <= 1:
+            return [self.multistart_start(k, rng, pos, R) for k in range(starts)]
+        slopes = [self._random_slopes(rng, pos, R) for _ in range(2, starts)]
+        return (self._deterministic_spreads(pos, R)
+                + self._get_pool(w).spreads(pos, R, slopes, self._spread_pairs()))
 
     def transported(self, previous: FormationResult, position_m, rotation) -> np.ndarray:
         """``previous``'s solution moved rigidly with the payload to a new pose.
@@ -243,12 +257,15 @@ class FormationSolver:
         w = min(resolve_workers(self.options.workers), len(x0s))
         if w <= 1:
             return [self._run("cold", x0, par, origin=origin) for x0 in x0s]
+        key = (frozenset(self.clearance_pairs),
+               None if self.safe_pairs is None else frozenset(self.safe_pairs))
+        return [self._attempt(raw, par, origin) for raw in self._get_pool(w).map(key, x0s, par)]
+
+    def _get_pool(self, w: int) -> StartPool:
         if self._pool is None or self._pool.workers < w:
             self.close()
             self._pool = StartPool(self.problem, self.options, w)
-        key = (frozenset(self.clearance_pairs),
-               None if self.safe_pairs is None else frozenset(self.safe_pairs))
-        return [self._attempt(raw, par, origin) for raw in self._pool.map(key, x0s, par)]
+        return self._pool
 
     def close(self) -> None:
         """Stop the process pool of the multistart, if one was started."""
@@ -373,7 +390,7 @@ class FormationSolver:
                 need_multistart = True
         if need_multistart:
             self._compared = (pos, R, 0)
-            x0s = [self.multistart_start(k, rng, pos, R) for k in range(starts)]
+            x0s = self._multistart_starts(starts, rng, pos, R)
             self._cover_starts(x0s)
             attempts.extend(self._run_cold_many(x0s, par, "multistart"))
         self._complete_safe_pairs(attempts, par, pos, R)
