@@ -8,11 +8,13 @@ most pairs of a large team are far apart in every sensible formation. The solver
   its safe distance (each drone stays on the sphere of radius ``l_i`` about its attachment, and
   the attachment distance does not depend on the payload pose): it is never a row (the
   *reach* set holds the others);
-* the set starts with the reachable pairs whose attachments are closer than ``d_ij``, and those
-  closer than ``1.25 d_ij`` in the splayed and the staggered geometric patterns
-  (:func:`pattern_positions`, :func:`pattern_start`);
+* the set starts with the reachable pairs whose attachments are closer than ``d_ij``, and
+  those closer than ``1.25 d_ij`` in the splayed and the staggered geometric patterns
+  (:func:`pattern_positions`, :func:`pattern_start`); for a large team instead those closer
+  than ``2 d_ij`` in its spread starts (``_spread.py``; ``FormationSolver`` adds the pairs of
+  every start before solving it);
 * when a converged solution violates a left-out pair, every left-out reachable pair closer than
-  ``1.25 d_ij`` in it joins the set, the NLP is rebuilt (once per new set) and that candidate is
+  ``1.25 d_ij`` (large teams: ``1.6 d_ij``) in it joins the set, the NLP is rebuilt (once per new set) and that candidate is
   re-solved from where it stopped.
 
 A formation that satisfies every active row and every left-out pair is a KKT point of the

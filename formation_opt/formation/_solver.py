@@ -146,7 +146,7 @@ class FormationSolver:
         return np.concatenate([q.ravel(), np.maximum(T, s.constraints.min_tension_n)])
 
     def pattern_start(self, position_m, rotation) -> np.ndarray:
-        """The deterministic splayed start of a large team (first start of its multistart).
+        """The deterministic splayed pattern of a large team (its first spread start starts here).
 
         Every cable tilted outward along its attachment's azimuth from the attachment centroid
         (evenly spaced azimuths for a point mass), 35 degrees, or staggered over rings of tilts
