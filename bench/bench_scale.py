@@ -115,7 +115,7 @@ def pool(n: int, k: int, seed: int) -> dict:
     out = {"n": n, "starts": k}
     for w in (1, 2):
         sol = fo.FormationSolver(s, fo.SolverOptions(seed=seed, workers=w))
-        sol.solve(POS, R0, starts=2)        # pool start-up and the workers' NLP builds, untimed
+        sol.solve(POS, R0, starts=4)        # pool start-up and the workers' NLP builds, untimed
         t = time.perf_counter()
         r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
         out[f"workers{w}_s"] = time.perf_counter() - t

@@ -24,9 +24,13 @@ import numpy as np
 _WORKER: dict = {}
 
 
-def _init(problem, options) -> None:
+def _init(problem, options, key) -> None:
+    from ._nlp import build_nlp
+
     _WORKER.clear()
-    _WORKER.update(problem=problem, options=options, nlps={})
+    # the NLP of the row set at start-up is built right away, in every worker
+    _WORKER.update(problem=problem, options=options,
+                   nlps={key: build_nlp(problem, options, key[0], key[1])})
 
 
 def _solve(key, x0, par) -> dict:
@@ -58,11 +62,11 @@ def resolve_workers(workers: int) -> int:
 class StartPool:
     """A lazily started process pool solving cold starts of one problem."""
 
-    def __init__(self, problem, options, workers: int):
+    def __init__(self, problem, options, workers: int, key):
         self.workers = workers
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         self._ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init,
-                                       initargs=(problem, options))
+                                       initargs=(problem, options, key))
 
     def map(self, key, x0s, par) -> list[dict]:
         """IPOPT's raw answers for the starts ``x0s`` (in order)."""

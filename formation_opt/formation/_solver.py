@@ -257,14 +257,17 @@ class FormationSolver:
         w = min(resolve_workers(self.options.workers), len(x0s))
         if w <= 1:
             return [self._run("cold", x0, par, origin=origin) for x0 in x0s]
-        key = (frozenset(self.clearance_pairs),
-               None if self.safe_pairs is None else frozenset(self.safe_pairs))
-        return [self._attempt(raw, par, origin) for raw in self._get_pool(w).map(key, x0s, par)]
+        pool = self._get_pool(w)
+        return [self._attempt(raw, par, origin) for raw in pool.map(self._rows_key(), x0s, par)]
+
+    def _rows_key(self) -> tuple:
+        return (frozenset(self.clearance_pairs),
+                None if self.safe_pairs is None else frozenset(self.safe_pairs))
 
     def _get_pool(self, w: int) -> StartPool:
         if self._pool is None or self._pool.workers < w:
             self.close()
-            self._pool = StartPool(self.problem, self.options, w)
+            self._pool = StartPool(self.problem, self.options, w, self._rows_key())
         return self._pool
 
     def close(self) -> None:
