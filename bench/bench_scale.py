@@ -19,17 +19,25 @@ judged by ``verify_formation`` against ALL pairs. Also the default warm path at 
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
-import json
-import sys
+import os
+
+# One BLAS thread (before numpy loads): scipy's SLSQP and L-BFGS-B call OpenBLAS for tiny dense
+# products, and its spinning threads made them 10-80x slower on the loaded 2-core machine, which
+# would flatter every ratio against SLSQP. Export OPENBLAS_NUM_THREADS yourself to override.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
 import time
 from pathlib import Path
 
-import numpy as np
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from _slsqp_baseline import SlsqpFormation  # noqa: E402
 from _slsqp_exact import SlsqpExact  # noqa: E402
 from bench_formation import judge, make_system  # noqa: E402
 
@@ -63,14 +71,12 @@ def ours(system, mode: str, k: int, seed: int) -> dict:
             "n_starts": r.n_starts, "iterations_kept": r.n_iterations}
 
 
-def slsqp(system, k: int, seed: int) -> dict:
+def slsqp(system, k: int, seed: int, exact: bool = True) -> dict:
     sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs="all"))  # only for its starts
     rng = np.random.default_rng(seed)
-    large = system.n > 12
-    x0s = [sol.pattern_start(POS, R0) if large and i == 0 else sol.random_start(rng, POS, R0)
-           for i in range(k)]
+    x0s = [sol.multistart_start(i, rng, POS, R0) for i in range(k)]
     t = time.perf_counter()
-    sl = SlsqpExact(system)
+    sl = SlsqpExact(system) if exact else SlsqpFormation(system)
     build = time.perf_counter() - t
     t = time.perf_counter()
     res = [sl.solve(x0, POS, R0) for x0 in x0s]
@@ -83,19 +89,39 @@ def slsqp(system, k: int, seed: int) -> dict:
 
 
 def warm_n3(repeat: int) -> dict:
+    """The warm path at n = 3: default policy, no comparison, and a comparison at every call."""
     s = fo.load_system(ROOT / "data" / "point_mass_ch8.yaml")
-    sol = fo.FormationSolver(s)
-    a = sol.solve([0, 0, 0.6])
     out = {}
-    for name, kw in (("default", {}), ("refresh0", {"refresh": 0})):
-        ts = []
+    for name, kw in (("default", {}), ("refresh0", {"refresh": 0}), ("refresh1", {"refresh": 1})):
+        sol = fo.FormationSolver(s)
+        a = sol.solve([0, 0, 0.6])
+        ts, fresh = [], 0
         for k in range(repeat):
             t = time.perf_counter()
             b = sol.solve([0.01 * (k % 5), 0, 0.6], warm=a, **kw)
             ts.append(time.perf_counter() - t)
+            fresh += b.n_starts - 1
             assert b.success
         out[name + "_min_ms"] = 1e3 * min(ts)
         out[name + "_median_ms"] = 1e3 * float(np.median(ts))
+        out[name + "_mean_ms"] = 1e3 * float(np.mean(ts))
+        out[name + "_fresh_starts"] = fresh
+    return out
+
+
+def pool(n: int, k: int, seed: int) -> dict:
+    """The multistart of k starts at size n on 1 and on 2 worker processes, same run."""
+    s = no_clearance(make_system(n))
+    out = {"n": n, "starts": k}
+    for w in (1, 2):
+        sol = fo.FormationSolver(s, fo.SolverOptions(seed=seed, workers=w))
+        sol.solve(POS, R0, starts=4)        # pool start-up and the workers' NLP builds, untimed
+        t = time.perf_counter()
+        r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
+        out[f"workers{w}_s"] = time.perf_counter() - t
+        out[f"workers{w}_cost_w"] = r.cost_w if r.success else float("nan")
+        sol.close()
+    out["speedup"] = out["workers1_s"] / out["workers2_s"]
     return out
 
 
@@ -105,6 +131,9 @@ def main(argv=None) -> int:
     ap.add_argument("--all-max", type=int, default=100, help="largest n for the all-pairs path")
     ap.add_argument("--slsqp-max", type=int, default=50, help="largest n for SLSQP exact")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--fd-max", type=int, default=0,
+                    help="largest n for the finite-difference SLSQP baseline (0: none)")
+    ap.add_argument("--pool", action="store_true", help="also 1 against 2 worker processes")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
     rows = []
@@ -116,7 +145,12 @@ def main(argv=None) -> int:
         act = ours(s, "auto", k, a.seed)
         full = ours(s, "all", k, a.seed) if n <= a.all_max else None
         sq = slsqp(s, k, a.seed) if n <= a.slsqp_max else None
-        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "slsqp_exact": sq}
+        fd = slsqp(s, k, a.seed, exact=False) if n <= a.fd_max else None
+        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "slsqp_exact": sq,
+               "slsqp_fd": fd}
+        if fd:
+            print(f"     SLSQP finite differences: {fd['time_s']:.3f} s, {fd['cost_w']:.4f} W, "
+                  f"{fd['time_s'] / act['time_s']:.1f}x the active path", flush=True)
         rows.append(row)
 
         def f(r, key, fmt):
@@ -127,11 +161,14 @@ def main(argv=None) -> int:
               f"{f(full, 'time_s', '8.3f'):>8} {f(full, 'cost_w', '11.4f'):>11} "
               f"{f(full, 'safe_rows', '5d'):>5} | {f(sq, 'time_s', '9.3f'):>9} "
               f"{f(sq, 'cost_w', '11.4f'):>11} | {r_all:6.2f} {r_sq:6.2f}", flush=True)
-    w = warm_n3(30)
+    w = warm_n3(40)
     print("warm path n = 3:", {k: round(v, 3) for k, v in w.items()}, flush=True)
+    pl = [pool(n, k, a.seed) for n, k in ((10, 32), (50, 8))] if a.pool else []
+    for r in pl:
+        print("pool:", {k: round(v, 3) for k, v in r.items()}, flush=True)
     out = Path(a.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows, "warm_n3": w}, indent=1))
+    out.write_text(json.dumps({"rows": rows, "warm_n3": w, "pool": pl}, indent=1))
     print("wrote", out)
     return 0
 

@@ -25,7 +25,16 @@ class SolverOptions:
         than a fresh start. ``None``: ``max(16, 4 n)`` (the problem gets more multimodal
         with n: at n = 8 about one random start in five reaches the best formation).
     refresh_starts : int
-        Fresh random starts a warm start is compared with at every later waypoint.
+        Fresh random starts a warm start is compared with at later waypoints (see
+        ``refresh_every``).
+    refresh_every, refresh_distance_m, refresh_angle_deg
+        When the comparison runs on the default warm path (``solve(warm=...)`` without an
+        explicit ``refresh``): always when the payload moved at least ``refresh_distance_m``
+        or turned at least ``refresh_angle_deg`` since the pose of the last comparison (or
+        multistart), otherwise at every ``refresh_every``-th warm solve. A better branch needs a
+        real change of pose to appear, and a cold comparison start costs about six warm solves
+        at n = 3 (docs/performance.md, "Large teams"); mission waypoints, which are far apart,
+        are always compared. ``refresh_every=1`` compares at every warm solve.
     seed : int
         Seed of every random choice: the multistart and refresh starts of the mission, the
         audit (``seed + 1``) and each trajectory continuation segment's fallback starts (its
@@ -46,14 +55,20 @@ class SolverOptions:
         rows, a dense position Hessian). ``"active"``: only pairs that can come close (an
         active set grown from the cable reach, a geometric pattern and every solution that
         broke a left-out pair; the answer is still verified against all pairs).
-        ``"auto"``: ``"active"`` for teams larger than ``large_team``, else ``"all"``. The
-        default is ``"all"``: measured in ``bench/bench_scale.py`` the active set is not yet
-        faster or better at n = 20 and 50 (docs/performance.md, "Large teams"), so it is opt-in.
+        ``"auto"`` (the default): ``"active"`` for teams larger than ``large_team``, else
+        ``"all"`` (measured in ``bench/bench_scale.py``: with the spread starts the active set
+        is faster at n = 20 and 50 and lands equal or lower; docs/performance.md, "Large
+        teams").
     large_team : int
         Teams larger than this are "large": active safe-distance pairs (``"auto"``), a
         deterministic splayed pattern as the first start and at most ``max_starts`` starts.
     max_starts : int
         Cap of the default multistart size for large teams.
+    workers : int
+        Processes solving the starts of a multistart (a ``concurrent.futures`` process pool,
+        started on first use; ``FormationSolver.close()`` stops it). 1: in-process (the
+        default); 0: every core. Results are identical for any value (each start is
+        independent and every answer is verified in the calling process).
     fresh_better : {"keep", "multistart"}
         When a fresh comparison start beats the warm one: keep the better candidate
         (``"keep"``) or run the whole multistart (``"multistart"``, the former policy).
@@ -61,16 +76,20 @@ class SolverOptions:
 
     starts: int | None = None
     refresh_starts: int = 1
+    refresh_every: int = 8
+    refresh_distance_m: float = 0.1
+    refresh_angle_deg: float = 5.0
     seed: int = 0
     max_tilt_deg: float = 60.0
     tol: float = 1e-9
     max_iter: int = 500
     same_cost_rtol: float = 1e-6
     ipopt: dict = field(default_factory=dict)
-    safe_pairs: str = "all"
+    safe_pairs: str = "auto"
     large_team: int = 12
     max_starts: int = 64
     fresh_better: str = "keep"
+    workers: int = 1
 
     def starts_for(self, n: int) -> int:
         """Multistart size for a team of ``n`` drones (``max(16, 4 n)``, at most ``max_starts``
@@ -90,6 +109,10 @@ class SolverOptions:
         if self.refresh_starts < 0:
             raise InputError(f"expected refresh_starts >= 0, got {self.refresh_starts}",
                              key="refresh_starts")
+        if self.refresh_every < 1 or not self.refresh_distance_m >= 0 \
+                or not self.refresh_angle_deg >= 0:
+            raise InputError("expected refresh_every >= 1, refresh_distance_m >= 0 and "
+                             "refresh_angle_deg >= 0", key="refresh_every")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or not 0 <= self.seed < 2 ** 32:
             raise InputError(f"expected a seed in [0, 2**32 - 1], got {self.seed!r}", key="seed")
@@ -99,6 +122,10 @@ class SolverOptions:
         if self.fresh_better not in ("keep", "multistart"):
             raise InputError(f"expected fresh_better 'keep' or 'multistart', got "
                              f"{self.fresh_better!r}", key="fresh_better")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, (int, np.integer)) \
+                or self.workers < 0:
+            raise InputError(f"expected workers >= 0 (0: every core), got {self.workers!r}",
+                             key="workers")
         if self.max_starts < 1 or self.large_team < 0:
             raise InputError("expected max_starts >= 1 and large_team >= 0", key="max_starts")
         if not 0 < self.max_tilt_deg < 90:

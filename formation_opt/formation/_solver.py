@@ -8,11 +8,11 @@ a formation that fails the check has a failing status whatever IPOPT said.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
-from ..core import IPOPT_STATUS, InputError, Status, deprecated_alias, map_status
+from ..core import IPOPT_STATUS, InputError, Status, map_status
 from ..model import (
     System,
     attachment_points,
@@ -26,117 +26,19 @@ from ._clearance import clearances, close_pairs
 from ._dynamic import Motion
 from ._feasibility import necessary_conditions
 from ._nlp import CompiledNLP, build_nlp, describe_violations, violations
-from ._pairs import close_left_out, initial_pairs, pattern_start, reach_pairs
+from ._pairs import (
+    GROW_FACTOR,
+    close_left_out,
+    initial_pairs,
+    near_pairs,
+    pattern_start,
+    reach_pairs,
+)
+from ._pool import StartPool, resolve_workers
 from ._problem import FormationProblem, SolverOptions
-from ._verify import FormationCheck, verify_formation
-
-
-@dataclass(frozen=True, eq=False)
-class FormationResult:
-    """One waypoint's formation (scipy.optimize style: fixed fields).
-
-    Attributes
-    ----------
-    success : bool
-        Converged *and* independently verified (``status.success``).
-    status : Status
-        IPOPT's status mapped (``OPTIMAL``, ``OPTIMAL_INACCURATE``, ``INFEASIBLE``,
-        ``NOT_CONVERGED``, ...); ``VERIFICATION_FAILED`` when IPOPT claimed success but
-        :func:`verify_formation` did not confirm the formation.
-    message : str
-    position_m : ndarray, shape (3,)
-        Payload position asked for.
-    rotation : ndarray, shape (3, 3)
-        Payload orientation asked for.
-    positions_m : ndarray, shape (n, 3)
-        Predicted steady-state drone positions ``q_i``.
-    references_m : ndarray, shape (n, 3)
-        References to command (eq. 8.2 offsets for ``pd``; ``q_i`` for ``integral``).
-    tensions_n : ndarray, shape (n,)
-    thrusts_n : ndarray, shape (n, 3)
-        Thrust vectors ``mu_i``.
-    power_w : ndarray, shape (n,)
-    cost_w : float
-        Total hover power ``sum xi ||mu_i||^1.5``.
-    lower_bound_w : float
-        All-vertical lower bound (docs/model.md).
-    verification : FormationCheck or None
-        The independent numpy check (None when no candidate converged).
-    solve_time_s : float
-        Wall time of this waypoint, all starts included.
-    n_starts : int
-        Starts tried (warm, fresh and multistart).
-    n_iterations : int
-        IPOPT iterations of the kept start.
-    backend_status : str
-        IPOPT's return status of the kept start.
-    origin : str
-        "warm", "fresh" (the one fresh start a warm start is compared with), "multistart"
-        or "precheck".
-    violated : list of (violation, constraint, drones)
-        For failures: the constraints violated at IPOPT's least-infeasible point.
-    """
-
-    success: bool
-    status: Status
-    message: str
-    position_m: np.ndarray
-    rotation: np.ndarray
-    positions_m: np.ndarray
-    references_m: np.ndarray
-    tensions_n: np.ndarray
-    thrusts_n: np.ndarray
-    power_w: np.ndarray
-    cost_w: float
-    lower_bound_w: float
-    verification: FormationCheck | None
-    solve_time_s: float
-    n_starts: int
-    n_iterations: int = 0
-    backend_status: str = ""
-    origin: str = ""
-    violated: list = field(default_factory=list)
-    x: np.ndarray | None = None
-    lam_g: np.ndarray | None = None
-    lam_x: np.ndarray | None = None
-    motion: Motion | None = None  # what a moving formation carries (None: at rest)
-
-    starts_tried = deprecated_alias("n_starts", "starts_tried")
-    iterations = deprecated_alias("n_iterations", "iterations")
-
-    @property
-    def gap(self) -> float:
-        """Relative gap to the all-vertical lower bound, ``cost / bound - 1``."""
-        return self.cost_w / self.lower_bound_w - 1.0 if self.lower_bound_w > 0 else float("nan")
-
-
-@dataclass(frozen=True)
-class _Physics:
-    """Everything derived from one solution vector, computed (and verified) once."""
-
-    positions_m: np.ndarray
-    tensions_n: np.ndarray
-    thrusts_n: np.ndarray
-    references_m: np.ndarray
-    verification: FormationCheck
-
-
-@dataclass
-class _Attempt:
-    x: np.ndarray
-    lam_g: np.ndarray
-    lam_x: np.ndarray
-    cost: float
-    status: Status
-    backend_status: str
-    iterations: int
-    verification: FormationCheck | None
-    origin: str
-    physics: _Physics | None = None
-
-    @property
-    def good(self) -> bool:
-        return self.status.success and self.verification is not None and self.verification.success
+from ._result import FormationResult, _Attempt, _Physics  # noqa: F401  (FormationResult re-exported)
+from ._spread import SPREAD_PAIR_FACTOR, outward_slopes, spread_start
+from ._verify import verify_formation
 
 
 class FormationSolver:
@@ -160,6 +62,7 @@ class FormationSolver:
         if options is not None and not isinstance(options, SolverOptions):
             raise InputError(f"expected SolverOptions or None, got {type(options).__name__}",
                              key="options")
+        self._pool = None     # process pool of the multistart (options.workers > 1)
         self.on_solve = None  # optional callable, called after every IPOPT run (progress)
         self.system = system
         self.options = options or SolverOptions()
@@ -168,9 +71,22 @@ class FormationSolver:
         # safe-distance pairs with an NLP row: None = all pairs; else the active set (_pairs)
         self.safe_pairs: set | None = None
         self.reach_pairs: frozenset = frozenset()
+        self._compared: tuple | None = None  # (position, rotation, warm solves since) of the
+        # last comparison with fresh starts (the refresh policy, SolverOptions.refresh_every)
+        self._spreads: dict = {}   # deterministic spread starts per payload rotation
         if self.options.active_pairs_for(system.n):
             self.reach_pairs = reach_pairs(system)
-            self.safe_pairs = initial_pairs(system, self.reach_pairs)
+            if system.n <= self.options.large_team:
+                self.safe_pairs = initial_pairs(system, self.reach_pairs)
+            else:
+                self.safe_pairs = near_pairs(system, self.reach_pairs)
+                # rows for every pair close in the two deterministic spread starts (level
+                # payload; translation does not change them), so that their solves need no
+                # growth round
+                for x0 in self._deterministic_spreads(np.zeros(3), np.eye(3)):
+                    self.safe_pairs |= close_left_out(system, x0[:3 * system.n].reshape(-1, 3),
+                                                      self.safe_pairs, self.reach_pairs,
+                                                      SPREAD_PAIR_FACTOR)
         self._nlps: dict = {}
         self.nlp: CompiledNLP = self._build()
         self.lower_bound_w, _ = vertical_lower_bound(system)
@@ -230,7 +146,7 @@ class FormationSolver:
         return np.concatenate([q.ravel(), np.maximum(T, s.constraints.min_tension_n)])
 
     def pattern_start(self, position_m, rotation) -> np.ndarray:
-        """The deterministic splayed start of a large team (first start of its multistart).
+        """The deterministic splayed pattern of a large team (its first spread start starts here).
 
         Every cable tilted outward along its attachment's azimuth from the attachment centroid
         (evenly spaced azimuths for a point mass), 35 degrees, or staggered over rings of tilts
@@ -241,6 +157,56 @@ class FormationSolver:
         ndarray, shape (4 n,)
         """
         return pattern_start(self.system, position_m, rotation)
+
+    def _deterministic_spreads(self, position_m, rotation) -> list[np.ndarray]:
+        """The two deterministic spread starts (from the staggered pattern and from a mild
+        outward splay); computed once per payload rotation and moved with the position."""
+        s = self.system
+        R = np.asarray(rotation, float)
+        key = np.round(R, 12).tobytes()
+        if key not in self._spreads:
+            z = np.zeros(3)
+            p = attachment_points(s, z, R)
+            c = pattern_start(s, z, R)[:3 * s.n].reshape(-1, 3) - p
+            h0 = [c[:, :2] / np.maximum(c[:, 2:3], 1e-3), outward_slopes(s, z, R)]
+            self._spreads[key] = [spread_start(s, z, R, h, self._spread_pairs()) for h in h0]
+        n = s.n
+        shift = np.concatenate([np.tile(np.asarray(position_m, float), n), np.zeros(n)])
+        return [x + shift for x in self._spreads[key]]
+
+    def _spread_pairs(self):
+        return self.reach_pairs if self.reach_pairs else reach_pairs(self.system)
+
+    def multistart_start(self, k: int, rng: np.random.Generator, position_m, rotation
+                         ) -> np.ndarray:
+        """The ``k``-th start of the multistart, shape (4 n,).
+
+        Small teams (``n <= options.large_team``): a random start (:meth:`random_start`).
+        Large teams: spread starts (``formation/_spread.py``): cables tilted just enough to keep
+        every pair apart, found from the staggered pattern (``k = 0``), from a mild outward
+        splay (``k = 1``) and from that splay with random slopes added (``k >= 2``, ``rng``).
+        """
+        s = self.system
+        if s.n <= self.options.large_team:
+            return self.random_start(rng, position_m, rotation)
+        if k < 2:
+            return self._deterministic_spreads(position_m, rotation)[k]
+        return spread_start(s, position_m, rotation, self._random_slopes(rng, position_m, rotation),
+                            self._spread_pairs())
+
+    def _random_slopes(self, rng, position_m, rotation) -> np.ndarray:
+        n = self.system.n
+        return outward_slopes(self.system, position_m, rotation) + rng.normal(0.0, 0.3, (n, 2))
+
+    def _multistart_starts(self, starts: int, rng, pos, R) -> list[np.ndarray]:
+        """The starts ``multistart_start(k)`` for ``k < starts``; a large team's random spread
+        starts are computed on the pool when there is one (same draws, same order)."""
+        w = min(resolve_workers(self.options.workers), starts)
+        if self.system.n <= self.options.large_team or starts <= 2 or w <= 1:
+            return [self.multistart_start(k, rng, pos, R) for k in range(starts)]
+        slopes = [self._random_slopes(rng, pos, R) for _ in range(2, starts)]
+        return (self._deterministic_spreads(pos, R)
+                + self._get_pool(w).spreads(pos, R, slopes, self._spread_pairs()))
 
     def transported(self, previous: FormationResult, position_m, rotation) -> np.ndarray:
         """``previous``'s solution moved rigidly with the payload to a new pose.
@@ -266,18 +232,61 @@ class FormationSolver:
             kw.update(lam_g0=lam_g, lam_x0=lam_x)
         sol = solver(**kw)
         st = solver.stats()
+        raw = {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
+               "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
+               "return_status": str(st.get("return_status", "unknown")),
+               "iter_count": int(st.get("iter_count", 0))}
+        return self._attempt(raw, par, origin)
+
+    def _attempt(self, raw: dict, par, origin: str) -> _Attempt:
+        """An attempt from IPOPT's raw answer (in-process or from a pool worker), verified."""
         if self.on_solve is not None:
             self.on_solve()
-        backend = str(st.get("return_status", "unknown"))
+        backend = raw["return_status"]
         status = map_status(IPOPT_STATUS, backend, "IPOPT")
-        x = np.asarray(sol["x"]).ravel()
-        att = _Attempt(x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
-                       cost=float(sol["f"]), status=status, backend_status=backend,
-                       iterations=int(st.get("iter_count", 0)), verification=None, origin=origin)
+        att = _Attempt(x=raw["x"], lam_g=raw["lam_g"], lam_x=raw["lam_x"], cost=raw["f"],
+                       status=status, backend_status=backend, iterations=raw["iter_count"],
+                       verification=None, origin=origin)
         if status.success:
-            att.physics = self._physics(x, par)
+            att.physics = self._physics(att.x, par)
             att.verification = att.physics.verification
         return att
+
+    def _run_cold_many(self, x0s, par, origin: str) -> list[_Attempt]:
+        """Cold starts, on the process pool when ``options.workers`` asks for more than one."""
+        w = min(resolve_workers(self.options.workers), len(x0s))
+        if w <= 1:
+            return [self._run("cold", x0, par, origin=origin) for x0 in x0s]
+        pool = self._get_pool(w)
+        return [self._attempt(raw, par, origin) for raw in pool.map(self._rows_key(), x0s, par)]
+
+    def _rows_key(self) -> tuple:
+        return (frozenset(self.clearance_pairs),
+                None if self.safe_pairs is None else frozenset(self.safe_pairs))
+
+    def _get_pool(self, w: int) -> StartPool:
+        if self._pool is None or self._pool.workers < w:
+            self.close()
+            self._pool = StartPool(self.problem, self.options, w, self._rows_key())
+        return self._pool
+
+    def close(self) -> None:
+        """Stop the process pool of the multistart, if one was started."""
+        if getattr(self, "_pool", None) is not None:
+            self._pool.close()
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
 
     def _physics(self, x: np.ndarray, par: np.ndarray) -> _Physics:
         """Thrusts, eq. 8.2 references and the independent verification of ``x``.
@@ -312,8 +321,9 @@ class FormationSolver:
             Payload orientation (identity by default).
         warm : FormationResult, optional
             A previous (nearby) solution: warm start from it, moved rigidly with the payload
-            (:meth:`transported`). It is compared with
-            ``options.refresh_starts`` fresh starts; the best verified candidate is kept, and a
+            (:meth:`transported`). It is compared with ``options.refresh_starts`` fresh starts
+            (when the pose moved far enough since the last comparison, or at every
+            ``options.refresh_every``-th warm solve); the best verified candidate is kept, and a
             full multistart runs only when the warm start fails (or, with
             ``options.fresh_better="multistart"``, also when a fresh start lands lower).
         starts : int, optional
@@ -324,7 +334,7 @@ class FormationSolver:
             Among equally good candidates keep the one closest to these (default: ``warm``'s
             positions moved rigidly with the payload, i.e. the closest in payload coordinates).
         refresh : int, optional
-            Fresh starts to compare a warm start with (default ``options.refresh_starts``);
+            Fresh starts to compare a warm start with, always (default: the policy above);
             0 for pure continuation along a densely sampled path.
         motion : Motion, optional
             The payload's acceleration and inertial moment and the drones' accelerations the
@@ -365,8 +375,9 @@ class FormationSolver:
         if not need_multistart:
             a = self._run("warm", warm_x, par, warm.lam_g, warm.lam_x, origin="warm")
             attempts.append(a)
+            n_fresh = self._refresh_count(pos, R) if refresh is None else refresh
             fresh = [self._run("cold", self.random_start(rng, pos, R), par, origin="fresh")
-                     for _ in range(self.options.refresh_starts if refresh is None else refresh)]
+                     for _ in range(n_fresh)]
             attempts.extend(fresh)
             better = [f for f in fresh if f.good and f.cost < a.cost * (1 - self.options.same_cost_rtol)]
             if not a.good and motion is not None:
@@ -381,18 +392,43 @@ class FormationSolver:
             if not a.good or (better and self.options.fresh_better == "multistart"):
                 need_multistart = True
         if need_multistart:
-            large = self.system.n > self.options.large_team
-            for k in range(starts):
-                x0 = (self.pattern_start(pos, R) if large and k == 0
-                      else self.random_start(rng, pos, R))
-                attempts.append(self._run("cold", x0, par, origin="multistart"))
+            self._compared = (pos, R, 0)
+            x0s = self._multistart_starts(starts, rng, pos, R)
+            self._cover_starts(x0s)
+            attempts.extend(self._run_cold_many(x0s, par, "multistart"))
         self._complete_safe_pairs(attempts, par, pos, R)
         if self._add_clearance_rows(attempts, pos, R):   # a cable came too close: re-solve
             return self.solve(position_m, rotation, warm=warm, starts=starts, rng=rng,
                               previous_positions_m=previous_positions_m, refresh=refresh)
         return self._pick(attempts, pos, R, par, prev, t0)
 
+    def _refresh_count(self, pos, R) -> int:
+        """Fresh comparison starts of a default warm solve (SolverOptions.refresh_every)."""
+        o = self.options
+        if self._compared is not None and o.refresh_every > 1:
+            p0, R0, since = self._compared
+            turn = np.degrees(np.arccos(np.clip((np.trace(R @ R0.T) - 1.0) / 2.0, -1.0, 1.0)))
+            if (np.linalg.norm(pos - p0) < o.refresh_distance_m and turn < o.refresh_angle_deg
+                    and since + 1 < o.refresh_every):
+                self._compared = (p0, R0, since + 1)
+                return 0
+        self._compared = (pos, R, 0)
+        return o.refresh_starts
+
     # ------------------------------------------------------------------ active safe pairs
+    def _cover_starts(self, x0s) -> None:
+        """Large teams: give every pair close in any start a row before solving (one rebuild
+        at most), so that IPOPT does not run through a left-out pair on its way."""
+        if self.safe_pairs is None or self.system.n <= self.options.large_team:
+            return
+        new: set = set()
+        for x0 in x0s:
+            new |= close_left_out(self.system, x0[:3 * self.system.n].reshape(-1, 3),
+                                  self.safe_pairs | new, self.reach_pairs, SPREAD_PAIR_FACTOR)
+        if new:
+            self.safe_pairs |= new
+            self.nlp = self._build()
+
     def _complete_safe_pairs(self, attempts, par, pos, R, max_rounds: int = 20) -> None:
         """Grow the active set until no converged attempt violates a left-out pair.
 
@@ -402,6 +438,7 @@ class FormationSolver:
         """
         if self.safe_pairs is None:
             return
+        large = self.system.n > self.options.large_team
         check_clearance = (self.system.constraints.cable_clearance_m > 0
                            or np.any(self.system.rotor_radii_m))
         for _ in range(max_rounds):
@@ -411,8 +448,9 @@ class FormationSolver:
                     continue
                 add, add_clr = set(), set()
                 if "safe_distance" in a.verification.failed:
+                    # large teams: a wider margin, so that fewer rounds (rebuilds) are needed
                     add = close_left_out(self.system, a.physics.positions_m, self.safe_pairs,
-                                         self.reach_pairs)
+                                         self.reach_pairs, 1.6 if large else GROW_FACTOR)
                 if check_clearance and "cable_clearance" in a.verification.failed:
                     # large teams: cable pairs that came close are added here too, and only the
                     # offending candidate is solved again (not the whole multistart)
