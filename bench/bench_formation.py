@@ -80,13 +80,28 @@ POSES = {
 
 
 # --------------------------------------------------------------------------- systems
-def make_system(n: int, *, equal_altitude: bool = False) -> fo.System:
-    """n identical drones (0.6 kg, 30 N), cables 1.0-1.5 m, ring payload 0.25 kg per drone."""
+SPACED_FRACTION = 0.5   # layout "spaced": attachment spacing along the ring, in safe distances
+
+
+def make_system(n: int, *, equal_altitude: bool = False, layout: str = "ring") -> fo.System:
+    """n identical drones (0.6 kg, 30 N), cables 1.0-1.5 m, ring payload 0.25 kg per drone.
+
+    ``layout="ring"``: ring radius ``0.3 sqrt(n / 4)`` m (the payload's area grows with n, its
+    perimeter only with sqrt(n): at n = 200 the attachments are 0.067 m = 0.1 d apart, and the
+    team is near the packing limit of the space its cables reach, see
+    ``bench/feasibility_big.py``). ``layout="spaced"``: the radius grows so that neighbouring
+    attachments stay ``SPACED_FRACTION`` safe distances apart (0.35 m; at least the "ring"
+    radius), a long ring truss carried by many drones.
+    """
+    if layout not in ("ring", "spaced"):
+        raise ValueError(f"layout must be 'ring' or 'spaced', got {layout!r}")
     radius = 0.3 * np.sqrt(n / 4.0)
+    if layout == "spaced":
+        radius = max(radius, n * SPACED_FRACTION * 0.7 / (2 * np.pi))
     ang = 2 * np.pi * np.arange(n) / n
     lengths = np.linspace(1.0, 1.5, n)
     data = {
-        "name": f"generated ring, {n} drones",
+        "name": f"generated {layout}, {n} drones",
         "drones": [{"name": f"d{i + 1}", "mass": 0.6, "cable_length": float(lengths[i]),
                     "max_thrust": 30.0, "power_coeff": 1.0} for i in range(n)],
         "payload": {"mass": 0.25 * n,

@@ -57,9 +57,10 @@ def starts_for(n: int) -> int:
     return 4 if n <= 20 else 2
 
 
-def ours(system, mode: str, k: int, seed: int) -> dict:
+def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None) -> dict:
     t = time.perf_counter()
-    sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs=mode, seed=seed, large_team=12))
+    sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs=mode, seed=seed, large_team=12,
+                                                      time_limit_s=time_limit_s))
     build = time.perf_counter() - t
     t = time.perf_counter()
     r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
@@ -68,7 +69,8 @@ def ours(system, mode: str, k: int, seed: int) -> dict:
     cost = judge(system, POS, R0, r.x)[1] if ok else float("nan")
     return {"time_s": dt, "build_s": build, "verified": ok and judge(system, POS, R0, r.x)[0],
             "cost_w": cost, "safe_rows": sol.n_safe_rows, "n_nlps_built": len(sol._nlps),
-            "n_starts": r.n_starts, "iterations_kept": r.n_iterations}
+            "n_starts": r.n_starts, "iterations_kept": r.n_iterations,
+            "status": r.status.value, "message": r.message[:300]}
 
 
 def slsqp(system, k: int, seed: int, exact: bool = True) -> dict:
@@ -134,16 +136,24 @@ def main(argv=None) -> int:
     ap.add_argument("--fd-max", type=int, default=0,
                     help="largest n for the finite-difference SLSQP baseline (0: none)")
     ap.add_argument("--pool", action="store_true", help="also 1 against 2 worker processes")
+    ap.add_argument("--layout", default="ring", choices=["ring", "spaced"],
+                    help="bench_formation.make_system layout: 'ring' (radius 0.3 sqrt(n/4) m) "
+                         "or 'spaced' (attachments 0.5 d apart along the ring)")
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="SolverOptions.time_limit_s of each solve (default: none)")
+    ap.add_argument("--no-warm", action="store_true", help="skip the n = 3 warm-path timing")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
     rows = []
     print(f"{'n':>4} {'k':>2} | {'active s':>9} {'cost W':>11} {'rows':>5} | {'all s':>8} "
           f"{'cost W':>11} {'rows':>5} | {'SLSQPx s':>9} {'cost W':>11} | all/act  sq/act", flush=True)
     for n in a.sizes:
-        s = no_clearance(make_system(n))
+        s = no_clearance(make_system(n, layout=a.layout))
         k = starts_for(n)
-        act = ours(s, "auto", k, a.seed)
-        full = ours(s, "all", k, a.seed) if n <= a.all_max else None
+        act = ours(s, "auto", k, a.seed, a.time_limit)
+        if not act["verified"]:
+            print(f"     active path: {act['status']}: {act['message']}", flush=True)
+        full = ours(s, "all", k, a.seed, a.time_limit) if n <= a.all_max else None
         sq = slsqp(s, k, a.seed) if n <= a.slsqp_max else None
         fd = slsqp(s, k, a.seed, exact=False) if n <= a.fd_max else None
         row = {"n": n, "starts": k, "active": act, "all_pairs": full, "slsqp_exact": sq,
@@ -161,7 +171,7 @@ def main(argv=None) -> int:
               f"{f(full, 'time_s', '8.3f'):>8} {f(full, 'cost_w', '11.4f'):>11} "
               f"{f(full, 'safe_rows', '5d'):>5} | {f(sq, 'time_s', '9.3f'):>9} "
               f"{f(sq, 'cost_w', '11.4f'):>11} | {r_all:6.2f} {r_sq:6.2f}", flush=True)
-    w = warm_n3(40)
+    w = {} if a.no_warm else warm_n3(40)
     print("warm path n = 3:", {k: round(v, 3) for k, v in w.items()}, flush=True)
     pl = [pool(n, k, a.seed) for n, k in ((10, 32), (50, 8))] if a.pool else []
     for r in pl:

@@ -133,3 +133,37 @@ def test_warm_comparison_policy():
     assert near == [1, 1, 2, 1, 1, 2]            # warm only, warm only, warm + 1 fresh, ...
     assert sol.solve([0.3, 0, 0.6], warm=a).n_starts == 2           # moved 0.3 m: compared
     assert sol.solve([0.31, 0, 0.6], warm=a, refresh=0).n_starts == 1  # explicit: obeyed
+
+
+def test_growth_round_cap_gives_a_clean_not_converged_result():
+    """Point mass from an empty active set: the optimum breaks a left-out pair (hand reason: all
+    three cables would hang vertically above one point), and with no growth round allowed the
+    solve stops with a status and a message, not a wrong answer or an exception."""
+    s = fo.load_system(DATA / "point_mass_ch8.yaml")
+    sol = fo.FormationSolver(s, fo.SolverOptions(safe_pairs="active", max_growth_rounds=0))
+    sol.set_safe_pairs([])
+    r = sol.solve([0, 0, 0.6], starts=2)
+    assert not r.success
+    assert r.status is fo.Status.NOT_CONVERGED
+    assert "max_growth_rounds=0" in r.message
+    assert sol.n_safe_rows == 0                          # no rebuild happened
+    # the point it reports really breaks a safe distance (numpy, all pairs)
+    assert min_gap(s, r.positions_m) < -1e-3
+
+
+def test_time_limit_stops_after_the_first_start():
+    """A budget every IPOPT run exceeds: one start is solved, and the message says so."""
+    s = fo.load_system(DATA / "point_mass_ch8.yaml")
+    r = fo.FormationSolver(s, fo.SolverOptions(time_limit_s=1e-9)).solve([0, 0, 0.6], starts=5)
+    assert r.n_starts == 1
+    assert "time limit" in r.message and "1 of 5 starts" in r.message
+    # IPOPT's max_wall_time stopped that start too: nothing verified, a clean status
+    assert not r.success and r.status is fo.Status.NOT_CONVERGED
+    assert "Maximum_WallTime_Exceeded" in r.message
+
+
+@pytest.mark.parametrize("bad", [{"max_growth_rounds": -1}, {"time_limit_s": 0.0},
+                                 {"time_limit_s": float("nan")}])
+def test_bad_limits_are_input_errors(bad):
+    with pytest.raises(fo.InputError):
+        fo.SolverOptions(**bad)

@@ -169,6 +169,8 @@ def build_nlp(problem: FormationProblem, options: SolverOptions,
         # large teams: the adaptive barrier update (measured at n = 30 and 50 from the spread
         # starts: equal or lower minima than the monotone default, bench/bench_scale.py)
         base["ipopt.mu_strategy"] = "adaptive"
+    if options.time_limit_s is not None:
+        base["ipopt.max_wall_time"] = float(options.time_limit_s)
     base.update({f"ipopt.{k}": v for k, v in options.ipopt.items()})
     warm_opts = dict(base)
     warm_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,

@@ -72,6 +72,20 @@ class SolverOptions:
     fresh_better : {"keep", "multistart"}
         When a fresh comparison start beats the warm one: keep the better candidate
         (``"keep"``) or run the whole multistart (``"multistart"``, the former policy).
+    max_growth_rounds : int
+        Most rounds of growth of the active set of safe-distance pairs per solve (each a
+        rebuild of the NLP and a re-solve of the offending candidates). When it is reached and
+        a candidate still breaks a left-out pair, that candidate is dropped; with no verified
+        candidate left the result is ``not_converged`` with a message saying so.
+    time_limit_s : float or None
+        Wall-time budget of one :meth:`FormationSolver.solve` (None: none). The first start is
+        always solved; later starts and growth rounds only while time is left, and IPOPT
+        stops each run at this budget (``max_wall_time``). A solve that ran out of time says
+        so in its message (``not_converged`` when nothing verified was found).
+    progress : bool
+        Report progress of a large team's solves on stderr (``formation_opt.core.Progress``:
+        a line at most every 10 s, a tqdm bar on a terminal; silent for quick solves). Only
+        when no ``FormationSolver.on_solve`` callback is set (the CLI sets its own).
     """
 
     starts: int | None = None
@@ -90,6 +104,9 @@ class SolverOptions:
     max_starts: int = 64
     fresh_better: str = "keep"
     workers: int = 1
+    max_growth_rounds: int = 20
+    time_limit_s: float | None = None
+    progress: bool = True
 
     def starts_for(self, n: int) -> int:
         """Multistart size for a team of ``n`` drones (``max(16, 4 n)``, at most ``max_starts``
@@ -128,6 +145,14 @@ class SolverOptions:
                              key="workers")
         if self.max_starts < 1 or self.large_team < 0:
             raise InputError("expected max_starts >= 1 and large_team >= 0", key="max_starts")
+        if isinstance(self.max_growth_rounds, bool) or not isinstance(
+                self.max_growth_rounds, (int, np.integer)) or self.max_growth_rounds < 0:
+            raise InputError(f"expected max_growth_rounds >= 0, got {self.max_growth_rounds!r}",
+                             key="max_growth_rounds")
+        if self.time_limit_s is not None and not (np.isfinite(self.time_limit_s)
+                                                  and self.time_limit_s > 0):
+            raise InputError(f"expected time_limit_s > 0 or None, got {self.time_limit_s!r}",
+                             key="time_limit_s")
         if not 0 < self.max_tilt_deg < 90:
             raise InputError(f"expected 0 < max_tilt_deg < 90, got {self.max_tilt_deg}",
                              key="max_tilt_deg")

@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..core import IPOPT_STATUS, InputError, Status, map_status
+from ..core import IPOPT_STATUS, InputError, Progress, Status, map_status, note
 from ..model import (
     System,
     attachment_points,
@@ -74,6 +74,11 @@ class FormationSolver:
         self._compared: tuple | None = None  # (position, rotation, warm solves since) of the
         # last comparison with fresh starts (the refresh policy, SolverOptions.refresh_every)
         self._spreads: dict = {}   # deterministic spread starts per payload rotation
+        self._deadline: float | None = None   # perf_counter() end of the current solve's budget
+        self._limits: list[str] = []          # limits the current solve ran into (its message)
+        t_build = time.perf_counter()
+        if self._announce():
+            note(f"formation: {system.n} drones: preparing the spread starts and the NLP ...")
         if self.options.active_pairs_for(system.n):
             self.reach_pairs = reach_pairs(system)
             if system.n <= self.options.large_team:
@@ -90,6 +95,16 @@ class FormationSolver:
         self._nlps: dict = {}
         self.nlp: CompiledNLP = self._build()
         self.lower_bound_w, _ = vertical_lower_bound(system)
+        if self._announce():
+            note(f"formation: {system.n} drones: NLP built ({self.n_safe_rows} safe-distance "
+                 f"rows) in {time.perf_counter() - t_build:.1f} s")
+
+    def _announce(self) -> bool:
+        """Notes on stderr for the slow set-up of big teams (``options.progress``, n > 50)."""
+        return self.options.progress and self.system.n > 50
+
+    def _out_of_time(self) -> bool:
+        return self._deadline is not None and time.perf_counter() >= self._deadline
 
     def _build(self) -> CompiledNLP:
         """The NLP for the current clearance and safe-distance rows (built once per row set)."""
@@ -203,7 +218,14 @@ class FormationSolver:
         starts are computed on the pool when there is one (same draws, same order)."""
         w = min(resolve_workers(self.options.workers), starts)
         if self.system.n <= self.options.large_team or starts <= 2 or w <= 1:
-            return [self.multistart_start(k, rng, pos, R) for k in range(starts)]
+            out = []
+            for k in range(starts):   # (a big team's spread starts take a while each)
+                if out and self._out_of_time():
+                    self._limits.append(f"time limit ({self.options.time_limit_s:g} s) reached "
+                                        f"after {len(out)} of {starts} starts")
+                    break
+                out.append(self.multistart_start(k, rng, pos, R))
+            return out
         slopes = [self._random_slopes(rng, pos, R) for _ in range(2, starts)]
         return (self._deterministic_spreads(pos, R)
                 + self._get_pool(w).spreads(pos, R, slopes, self._spread_pairs()))
@@ -256,7 +278,14 @@ class FormationSolver:
         """Cold starts, on the process pool when ``options.workers`` asks for more than one."""
         w = min(resolve_workers(self.options.workers), len(x0s))
         if w <= 1:
-            return [self._run("cold", x0, par, origin=origin) for x0 in x0s]
+            out = []
+            for x0 in x0s:
+                if out and self._out_of_time():
+                    self._limits.append(f"time limit ({self.options.time_limit_s:g} s) reached "
+                                        f"after {len(out)} of {len(x0s)} starts")
+                    break
+                out.append(self._run("cold", x0, par, origin=origin))
+            return out
         pool = self._get_pool(w)
         return [self._attempt(raw, par, origin) for raw in pool.map(self._rows_key(), x0s, par)]
 
@@ -314,6 +343,11 @@ class FormationSolver:
               motion: Motion | None = None) -> FormationResult:
         """Minimum-power formation at payload pose ``(position_m, rotation)``.
 
+        Bounded work: at most ``starts`` starts, ``options.max_growth_rounds`` growth rounds of
+        the active pair set and ``options.time_limit_s`` of wall time; a solve stopped by one
+        of them says so in its message (``not_converged`` when nothing verified was found).
+        Large teams report progress on stderr (``options.progress``).
+
         Parameters
         ----------
         position_m : array_like, shape (3,)
@@ -344,6 +378,28 @@ class FormationSolver:
         -------
         FormationResult
         """
+        o = self.options
+        self._deadline = None if o.time_limit_s is None else time.perf_counter() + o.time_limit_s
+        self._limits = []
+        prog = None
+        if self.on_solve is None and o.progress and self.system.n > o.large_team:
+            k = o.starts_for(self.system.n) if starts is None else int(starts)
+            prog = Progress(f"formation ({self.system.n} drones)", k if warm is None else None,
+                            unit="IPOPT runs")
+            self.on_solve = prog.update
+        try:
+            return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
+                                    previous_positions_m=previous_positions_m, refresh=refresh,
+                                    motion=motion)
+        finally:
+            self._deadline = None
+            if prog is not None:
+                prog.close()
+                self.on_solve = None
+
+    def _solve_once(self, position_m, rotation=None, *, warm=None, starts=None, rng=None,
+                    previous_positions_m=None, refresh=None, motion=None) -> FormationResult:
+        """The body of :meth:`solve` (called again when cable-clearance rows were added)."""
         t0 = time.perf_counter()
         pos = np.asarray(position_m, float)
         R = np.eye(3) if rotation is None else np.asarray(rotation, float)
@@ -376,6 +432,10 @@ class FormationSolver:
             a = self._run("warm", warm_x, par, warm.lam_g, warm.lam_x, origin="warm")
             attempts.append(a)
             n_fresh = self._refresh_count(pos, R) if refresh is None else refresh
+            if n_fresh and self._out_of_time():
+                self._limits.append(f"time limit ({self.options.time_limit_s:g} s) reached: "
+                                    "no fresh comparison start")
+                n_fresh = 0
             fresh = [self._run("cold", self.random_start(rng, pos, R), par, origin="fresh")
                      for _ in range(n_fresh)]
             attempts.extend(fresh)
@@ -396,10 +456,12 @@ class FormationSolver:
             x0s = self._multistart_starts(starts, rng, pos, R)
             self._cover_starts(x0s)
             attempts.extend(self._run_cold_many(x0s, par, "multistart"))
-        self._complete_safe_pairs(attempts, par, pos, R)
-        if self._add_clearance_rows(attempts, pos, R):   # a cable came too close: re-solve
-            return self.solve(position_m, rotation, warm=warm, starts=starts, rng=rng,
-                              previous_positions_m=previous_positions_m, refresh=refresh)
+        self._complete_safe_pairs(attempts, par, pos, R, self.options.max_growth_rounds)
+        if not self._out_of_time() and self._add_clearance_rows(attempts, pos, R):
+            # a cable came too close: re-solve (bounded: the clearance rows only grow)
+            return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
+                                    previous_positions_m=previous_positions_m, refresh=refresh,
+                                    motion=motion)
         return self._pick(attempts, pos, R, par, prev, t0)
 
     def _refresh_count(self, pos, R) -> int:
@@ -441,7 +503,7 @@ class FormationSolver:
         large = self.system.n > self.options.large_team
         check_clearance = (self.system.constraints.cable_clearance_m > 0
                            or np.any(self.system.rotor_radii_m))
-        for _ in range(max_rounds):
+        for rnd in range(max_rounds + 1):
             redo, new, new_clr = [], set(), set()
             for k, a in enumerate(attempts):
                 if a.physics is None:
@@ -461,6 +523,13 @@ class FormationSolver:
                     new |= add
                     new_clr |= add_clr
             if not new and not new_clr:
+                return
+            if rnd == max_rounds or self._out_of_time():
+                why = (f"time limit ({self.options.time_limit_s:g} s) reached"
+                       if rnd < max_rounds else f"max_growth_rounds={max_rounds} reached")
+                self._limits.append(f"{why} while {len(redo)} of {len(attempts)} candidates "
+                                    f"still broke a safe distance or cable clearance without an "
+                                    f"NLP row")
                 return
             self.safe_pairs |= new
             self.clearance_pairs |= new_clr
@@ -501,7 +570,10 @@ class FormationSolver:
                 tied.sort(key=lambda a: float(np.sum((a.x[:3 * n].reshape(n, 3) - prev) ** 2)))
             else:
                 tied.sort(key=lambda a: a.cost)
-            return self._result(tied[0], pos, R, par, len(attempts), t0)
+            res = self._result(tied[0], pos, R, par, len(attempts), t0)
+            if self._limits:
+                res = replace(res, message=res.message + "; " + "; ".join(self._limits))
+            return res
         # No verified candidate: report the least-infeasible point and what it violates.
         claimed = [a for a in attempts if a.status.success]
         if claimed:
@@ -509,6 +581,9 @@ class FormationSolver:
             msg = (f"IPOPT reported {a.backend_status} but the formation failed verification: "
                    f"{a.verification.describe()}")
             res = self._result(a, pos, R, par, len(attempts), t0)
+            if self._limits:   # stopped by a bound, not a wrong answer
+                return replace(res, success=False, status=Status.NOT_CONVERGED,
+                               message="; ".join(self._limits) + "; " + msg)
             return replace(res, success=False, status=Status.VERIFICATION_FAILED, message=msg)
         scored = [(violations(self.nlp, a.x, par), a) for a in attempts]
         viol, a = min(scored, key=lambda va: sum(v for v, _, _ in va[0]))
@@ -516,6 +591,9 @@ class FormationSolver:
         msg = (f"no feasible formation found from {len(attempts)} starts "
                f"(IPOPT: {a.backend_status}); at the least-infeasible point: "
                + describe_violations(viol, self.system.names))
+        if self._limits:
+            status = Status.NOT_CONVERGED
+            msg = "; ".join(self._limits) + "; " + msg
         return self._failure(pos, R, status, msg, viol, len(attempts), t0, a.origin, a)
 
     def _result(self, a: _Attempt, pos, R, par, tried: int, t0: float) -> FormationResult:
