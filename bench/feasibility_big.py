@@ -85,7 +85,7 @@ def lattice_start(p, L, d, rad, tan, rng) -> np.ndarray:
     pts = (cube[:, None, :] + basis[None]).reshape(-1, 3) + rng.uniform(0, a, 3)
     pts = pts[pts[:, 2] >= p[:, 2].min() + 0.1]
     r = np.linalg.norm(pts[None, :, :] - p[:, None, :], axis=2)
-    keep = np.any(np.abs(r - L[:, None]) < 0.5 * d, axis=0)
+    keep = np.any(np.abs(r - L[:, None]) < d, axis=0)
     pts, r = pts[keep], r[:, keep]
     cost = (r - L[:, None]) ** 2
     rows, cols = linear_sum_assignment(cost)

@@ -76,6 +76,7 @@ class FormationSolver:
         self._spreads: dict = {}   # deterministic spread starts per payload rotation
         self._deadline: float | None = None   # perf_counter() end of the current solve's budget
         self._limits: list[str] = []          # limits the current solve ran into (its message)
+        self._progress: Progress | None = None  # the progress report of the current solve
         t_build = time.perf_counter()
         if self._announce():
             note(f"formation: {system.n} drones: preparing the spread starts and the NLP ...")
@@ -387,6 +388,7 @@ class FormationSolver:
             prog = Progress(f"formation ({self.system.n} drones)", k if warm is None else None,
                             unit="IPOPT runs")
             self.on_solve = prog.update
+            self._progress = prog
         try:
             return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
                                     previous_positions_m=previous_positions_m, refresh=refresh,
@@ -396,6 +398,7 @@ class FormationSolver:
             if prog is not None:
                 prog.close()
                 self.on_solve = None
+                self._progress = None
 
     def _solve_once(self, position_m, rotation=None, *, warm=None, starts=None, rng=None,
                     previous_positions_m=None, refresh=None, motion=None) -> FormationResult:
@@ -534,6 +537,8 @@ class FormationSolver:
             self.safe_pairs |= new
             self.clearance_pairs |= new_clr
             self.nlp = self._build()
+            if self._progress is not None and self._progress.total is not None:
+                self._progress.total += len(redo)      # the re-solves of this growth round
             for k in redo:
                 attempts[k] = self._run("cold", attempts[k].x, par, origin=attempts[k].origin)
 
