@@ -34,6 +34,13 @@ from formation_opt.trajectory._output import write_trajectories  # noqa: E402
 def make_mission(n_waypoints: int, seed: int = 0, dt: float = 3.0,
                  trajectory: dict | None = None) -> fo.System:
     """rigid_plate_4's system with a generated ``n_waypoints`` mission."""
+    data = mission_data(n_waypoints, seed, dt, trajectory)
+    return fo.system_from_dict(data, source=f"<bench: {n_waypoints} waypoints>")
+
+
+def mission_data(n_waypoints: int, seed: int = 0, dt: float = 3.0,
+                 trajectory: dict | None = None) -> dict:
+    """The mission document of :func:`make_mission` (plain data: can be written as YAML)."""
     data = fo.read_yaml(ROOT / "data" / "rigid_plate_4.yaml")
     rng = np.random.default_rng(seed)
     pos = np.array([0.0, 0.0, 1.0])
@@ -51,7 +58,7 @@ def make_mission(n_waypoints: int, seed: int = 0, dt: float = 3.0,
     data["mission"] = {"waypoints": wps}
     if trajectory:
         data["trajectory"] = trajectory
-    return fo.system_from_dict(data, source=f"<bench: {n_waypoints} waypoints>")
+    return data
 
 
 def run_once(system: fo.System, outdir: Path) -> dict:

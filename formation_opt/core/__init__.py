@@ -9,6 +9,7 @@ the one output-path check and the locked, manifest-tracked publisher of an outpu
 bisection for monotone yes/no predicates (``bisect_largest``).
 """
 
+from ._csv import format_column, write_csv_columns
 from ._errors import InputError, SolverError
 from ._io import (
     atomic_savefig,
@@ -48,5 +49,5 @@ __all__ = [
     "OutputSet", "PublishResult", "check_output_file", "check_distinct_outputs", "folder_lock",
     "set_lock", "read_manifest", "recover_output_set", "verify_output_set", "Progress",
     "format_duration", "note",
-    "bisect_largest",
+    "bisect_largest", "format_column", "write_csv_columns",
 ]

@@ -78,25 +78,43 @@ def plot_formations(system: System, mission: MissionResult):
                        for i in range(system.n)])
     th = np.linspace(0, 2 * np.pi, 60)
     circled = tightest_waypoint(system, mission)
+    # One artist per series (payload outlines, payload centres, each drone's cables, positions
+    # and references), NaN-separated: the picture of one artist per waypoint and drone, drawn
+    # in a fraction of the time. Scatters are not depth-shaded (single points never were).
+    nan = np.full((1, 3), np.nan)
+    outline, centres, cables, drones, refs = [], [], [[] for _ in range(system.n)], [], []
     for k, (w, f) in enumerate(zip(system.waypoints, mission.formations)):
         p = attachment_points(system, w.position_m, w.rotation)
-        closed = np.vstack([p, p[:1]])
-        ax3.plot(*closed.T, color="0.3", lw=1.5)
-        ax3.scatter(*w.position_m, color="k", marker="s", s=20)
-        ax2.plot(closed[:, 0], closed[:, 1], color="0.3", lw=1.0)
+        outline += [p, p[:1], nan]
+        centres.append(w.position_m)
         if not f.success:
             ax3.text(*w.position_m, f" wp{k}: {f.status.value}", color="red", fontsize=8)
             continue
         for i in range(system.n):
-            q, qr = f.positions_m[i], f.references_m[i]
-            ax3.plot(*np.stack([p[i], q]).T, color=colors[i], lw=1)
-            ax3.scatter(*q, color=colors[i], s=30)
-            ax3.scatter(*qr, color=colors[i], s=15, marker="x")
-            ax2.plot([p[i, 0], q[0]], [p[i, 1], q[1]], color=colors[i], lw=0.8)
-            ax2.scatter(q[0], q[1], color=colors[i], s=25)
-            if k == circled and radius[i] > 0:
-                ax2.plot(q[0] + radius[i] * np.cos(th), q[1] + radius[i] * np.sin(th),
-                         color=colors[i], lw=0.6, ls="--")
+            cables[i] += [p[i], f.positions_m[i], nan[0]]
+        drones.append(f.positions_m)
+        refs.append(f.references_m)
+        if k == circled:
+            for i in range(system.n):
+                if radius[i] > 0:
+                    q = f.positions_m[i]
+                    ax2.plot(q[0] + radius[i] * np.cos(th), q[1] + radius[i] * np.sin(th),
+                             color=colors[i], lw=0.6, ls="--")
+    outline = np.concatenate(outline)
+    ax3.plot(*outline.T, color="0.3", lw=1.5)
+    ax2.plot(outline[:, 0], outline[:, 1], color="0.3", lw=1.0)
+    ax3.scatter(*np.array(centres).T, color="k", marker="s", s=20, depthshade=False)
+    for i in range(system.n):
+        if not cables[i]:
+            continue
+        c = np.array(cables[i])
+        q = np.array([d[i] for d in drones])
+        qr = np.array([r[i] for r in refs])
+        ax3.plot(*c.T, color=colors[i], lw=1)
+        ax3.scatter(*q.T, color=colors[i], s=30, depthshade=False)
+        ax3.scatter(*qr.T, color=colors[i], s=15, marker="x", depthshade=False)
+        ax2.plot(c[:, 0], c[:, 1], color=colors[i], lw=0.8)
+        ax2.scatter(q[:, 0], q[:, 1], color=colors[i], s=25)
     for xy, label in grouped_labels(np.array([w.position_m[:2] for w in system.waypoints])):
         ax2.annotate(label, xy, fontsize=8, color="0.3", xytext=(3, 3),
                      textcoords="offset points")

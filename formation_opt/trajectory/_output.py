@@ -37,10 +37,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from scipy.optimize import brentq
 
-from ..core import OutputSet, Status, atomic_savefig, atomic_write, check_status, deprecated_alias
+from ..core import (
+    OutputSet,
+    Status,
+    atomic_savefig,
+    atomic_write,
+    check_status,
+    deprecated_alias,
+    write_csv_columns,
+)
 from ..formation import (
     FormationSolver,
     MissionResult,
@@ -468,31 +475,36 @@ def json_clean(v: np.ndarray) -> np.ndarray:
     return np.where(np.abs(v) < 1e-12, 0.0, v)
 
 
-def _trajectory_frame(traj: Trajectory, t: np.ndarray, smp: dict) -> pd.DataFrame:
+def _trajectory_frame(traj: Trajectory, t: np.ndarray, smp: dict) -> dict[str, np.ndarray]:
+    """trajectory.csv's columns (:data:`TRAJ_COLUMNS`) of one chunk of samples."""
     N, n = len(t), traj.system.n
     cols = {"t": np.repeat(t, n), "drone": np.tile(np.array(traj.system.names, dtype=object), N)}
     for name, key in (("", "ref"), ("v", "vel"), ("a", "acc")):
         for k, ax in enumerate("xyz"):
             cols[f"{name}{ax}"] = json_clean(smp[key][..., k].ravel())
     cols["yaw"] = json_clean(smp["yaw"].ravel())
-    return pd.DataFrame(cols, columns=TRAJ_COLUMNS)
+    return {c: cols[c] for c in TRAJ_COLUMNS}
 
 
-def _payload_frame(t: np.ndarray, smp: dict) -> pd.DataFrame:
+def _payload_frame(t: np.ndarray, smp: dict) -> dict[str, np.ndarray]:
+    """payload_trajectory.csv's columns (:data:`PAYLOAD_COLUMNS`) of one chunk of samples."""
     data = json_clean(np.column_stack([t, smp["pos"], smp["quat"], smp["pvel"], smp["omega"]]))
-    df = pd.DataFrame(data, columns=PAYLOAD_COLUMNS[:-2])
-    df["segment"] = smp["seg"]
-    df["s"] = json_clean(smp["s"])
-    return df
+    cols = {c: data[:, k] for k, c in enumerate(PAYLOAD_COLUMNS[:-2])}
+    cols["segment"] = np.asarray(smp["seg"])
+    cols["s"] = json_clean(smp["s"])
+    return cols
 
 
-def _write_csv(path: Path, frames: Iterable[pd.DataFrame]) -> Path:
-    """Atomically write frames (same columns) as one CSV, one frame in memory at a time."""
+def _write_csv(path: Path, frames: Iterable[dict[str, np.ndarray]]) -> Path:
+    """Atomically write chunks of columns (same names) as one CSV, one chunk in memory at a time.
+
+    The text is what ``pandas.DataFrame.to_csv(index=False)`` writes (``core.write_csv_columns``).
+    """
     def write(tmp: str) -> None:
         with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            for k, df in enumerate(frames):
-                df.to_csv(fh, header=k == 0, index=False, float_format=FLOAT_FORMAT,
-                          lineterminator="\n")
+            for k, cols in enumerate(frames):
+                write_csv_columns(fh, list(cols), list(cols.values()), header=k == 0,
+                                  float_format=FLOAT_FORMAT)
     return atomic_write(path, write)
 
 
@@ -532,6 +544,11 @@ def planned_files(system: System, opts) -> list[str]:
         if opts.crazyswarm:
             names += [f"{dest}crazyswarm/{name}.csv" for name in system.names]
     return names + list(FIGURE_FILES)
+
+
+def _waypoint_lines(ax, times_s) -> None:
+    """Grey full-height lines at the waypoint times: one collection (was one line each)."""
+    ax.vlines(times_s, 0, 1, transform=ax.get_xaxis_transform(), colors="0.8", lw=0.6, zorder=0)
 
 
 def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> list[Path]:
@@ -589,8 +606,7 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> lis
         axs[0, k].set_ylabel(f"{ax_name} reference [m]")
         axs[1, k].set_ylabel(f"v{ax_name} [m/s]")
         for r in range(2):
-            for w in wt:
-                axs[r, k].axvline(w, color="0.8", lw=0.6, zorder=0)
+            _waypoint_lines(axs[r, k], wt)
     # third row: yaw of every reference, its rate, and the thrust fraction (margins)
     yaw = np.unwrap(pl["yaw"], axis=0)
     rate = np.gradient(yaw, t, axis=0) if len(t) > 2 else np.zeros_like(yaw)
@@ -603,8 +619,7 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> lis
     for k, lab in enumerate(("yaw [deg]", "yaw rate [deg/s]", "thrust / max_thrust [%]")):
         axs[2, k].set_ylabel(lab)
         axs[2, k].set_xlabel("t [s]")
-        for w in wt:
-            axs[2, k].axvline(w, color="0.8", lw=0.6, zorder=0)
+        _waypoint_lines(axs[2, k], wt)
     for a in axs.ravel():
         a.yaxis.set_major_locator(MaxNLocator(5))
     axs[0, 0].legend(fontsize=7)
@@ -621,8 +636,7 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> lis
     for i, name in enumerate(names):
         ax.plot(t, power[:, i], color=colors[i], lw=1, label=name)
     for a in (ax_tot, ax):
-        for w in wt:
-            a.axvline(w, color="0.8", lw=0.6, zorder=0)
+        _waypoint_lines(a, wt)
         a.legend(fontsize=7, ncol=2)
     ax_tot.set_ylabel("total [W]")
     ax.set_ylabel("per drone [W]")
