@@ -29,6 +29,7 @@ import argparse
 import filecmp
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -120,10 +121,17 @@ def _env(src: Path) -> dict:
     return env
 
 
+CPU: list[float] = [0.0]   # user + system CPU seconds of the last finished subprocess
+
+
 def _wall(cmd: list[str], src: Path) -> float:
+    """Wall seconds of ``cmd`` (its CPU seconds in ``CPU[0]``)."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     r = subprocess.run(cmd, cwd=src, env=_env(src), capture_output=True, text=True)
     dt = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU[0] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if r.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
     return dt
@@ -147,13 +155,16 @@ def _extract(ref: str) -> Path:
 
 
 def _one_round(label: str, src: Path, mission: Path, script: Path | None, res: dict) -> None:
-    r = res.setdefault(label, {"cli_py": [], "console_script": [], "stages": []})
+    r = res.setdefault(label, {"cli_py": [], "cli_py_cpu": [], "console_script": [],
+                               "console_script_cpu": [], "stages": []})
     out = OUT / f"cli-{label}"
     r["cli_py"].append(_wall([sys.executable, "cli.py", "solve", str(mission), "-o",
                               str(_fresh(out)), "--quiet"], src))
+    r["cli_py_cpu"].append(CPU[0])
     if script is not None:
         r["console_script"].append(_wall([str(script), "solve", str(mission), "-o",
                                           str(_fresh(out)), "--quiet"], src))
+        r["console_script_cpu"].append(CPU[0])
     dump = OUT / f"stages-{label}.json"
     t = time.perf_counter()
     _wall([sys.executable, str(Path(__file__).resolve()), "--_stages", str(src), str(mission),
@@ -229,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
                                   "runs": {k: v for k, v in r.items() if k != "stages"}}
         print(f"\n[{label}] {trees[label]}")
         for k, v in summ.items():
-            print(f"  {k:16s} min {v['min']:6.2f} s  median {v['median']:6.2f} s")
+            what = "CPU s" if k.endswith("_cpu") else "wall s"
+            print(f"  {k:20s} min {v['min']:6.2f}  median {v['median']:6.2f} ({what})")
         print("  stages (median s):")
         for k, v in stages.items():
             print(f"    {k:36s} {v:7.3f}")

@@ -52,7 +52,15 @@ def format_column(values, float_format: str | None = None, na_rep: str = "") -> 
         return out
     if kind in "iub":
         return list(map(str, a.tolist()))
-    return [na_rep if v is None else _quote(str(v)) for v in a.tolist()]
+    vals = a.tolist()
+
+    def field(v) -> str:
+        return na_rep if v is None or (isinstance(v, float) and v != v) else _quote(str(v))
+    try:                                  # few distinct names (drones, statuses): map them
+        text = {v: field(v) for v in set(vals)}
+        return list(map(text.__getitem__, vals))
+    except (TypeError, KeyError):         # unhashable objects (or NaNs that are not one object)
+        return list(map(field, vals))
 
 
 def write_csv_columns(fh: TextIO, names: Sequence[str], columns: Sequence, *,

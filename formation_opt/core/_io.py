@@ -12,6 +12,8 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
+PNG_COMPRESS_LEVEL = 3
+
 
 def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
     """Call ``write(tmp_path)`` and rename the temporary file onto ``path``.
@@ -69,9 +71,15 @@ def atomic_write_csv(path: str | os.PathLike, frame, **kwargs) -> Path:
 
 
 def atomic_savefig(path: str | os.PathLike, fig, **kwargs) -> Path:
-    """Save a matplotlib figure atomically."""
+    """Save a matplotlib figure atomically.
+
+    PNGs are compressed at zlib level 3 instead of Pillow's 6: the same pixels (lossless), about
+    10 % larger files, written in about half the time (figures were a large part of ``solve``).
+    """
     kwargs.setdefault("dpi", 120)
     fmt = Path(path).suffix.lstrip(".") or "png"
+    if fmt == "png":
+        kwargs.setdefault("pil_kwargs", {"compress_level": PNG_COMPRESS_LEVEL})
     return atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, **kwargs))
 
 
