@@ -7,7 +7,8 @@
    10 cable lengths x 10 safe distances on the chapter 8 team: one formation per case), locally
    and on a Dask ``LocalCluster`` (loopback, 1 vs 2 worker processes, warmed before timing).
 
-Run: ``python bench/bench_study.py [--out bench/out/study.json] [--cases 10000]``.
+Run: ``python bench/bench_study.py [--out bench/out/study.json] [--cases 10000] [--only grid]
+[--fixed-cases-per-task 2]``.
 Results go to an untracked file; the numbers quoted in docs/performance.md come from it.
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -88,48 +90,83 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=int, default=10_000)
     ap.add_argument("--baseline-cases", type=int, default=500)
     ap.add_argument("--grid", type=int, default=10, help="values per grid axis (cases: cube)")
+    ap.add_argument("--only", choices=("statics", "grid"), default=None,
+                    help="run one of the two benchmarks")
+    ap.add_argument("--fixed-cases-per-task", type=int, nargs="*", default=[2],
+                    help="grid: also time these fixed task sizes in the same run (the split "
+                         "before the adaptive one was 2 cases a task; none: adaptive only)")
     args = ap.parse_args(argv)
-    out = {}
+    out = {"load_average": list(os.getloadavg())}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        plate = _study(tmp, "rigid_plate_4.yaml", args.cases, [0], "plate")
-        t1 = _timed(plate, tmp / "p1", LocalBackend(1))
-        t2 = _timed(plate, tmp / "p2", LocalBackend(2))
-        tb, worst = fsolve_baseline(args.baseline_cases)
-        per_case_b = tb / args.baseline_cases
-        out["forward_statics_plate"] = {
-            "cases": args.cases, "workers_1_s": t1, "workers_2_s": t2,
-            "fsolve_per_case_s": per_case_b, "fsolve_worst_residual": worst,
-            "fsolve_projected_s": per_case_b * args.cases,
-            "speedup_vs_fsolve_2_workers": per_case_b * args.cases / t2}
-        print(json.dumps(out["forward_statics_plate"], indent=1))
-        sweep = tmp / "grid.yaml"
-        sweep.write_text(yaml.safe_dump({
-            "kind": "grid", "mission": "point_mass_ch8.yaml", "solver": {"starts": 4},
-            "grid": {"payload_mass": np.linspace(0.2, 0.6, args.grid).round(4).tolist(),
-                     "cable_length": np.linspace(0.9, 1.4, args.grid).round(4).tolist(),
-                     "safe_distance": np.linspace(0.4, 0.8, args.grid).round(4).tolist()}}))
-        eff = {}
-        for label, make in (("local", lambda k: LocalBackend(k)),):
-            a = _timed(sweep, tmp / f"{label}1", make(1))
-            b = _timed(sweep, tmp / f"{label}2", make(2))
-            eff[label] = {"workers_1_s": a, "workers_2_s": b, "efficiency": a / (2 * b)}
-        from distributed import Client, LocalCluster
-
-        times = {}
-        for k in (1, 2):
-            with LocalCluster(n_workers=k, threads_per_worker=1, processes=True, host="127.0.0.1",
-                              dashboard_address=None) as cl, Client(cl) as client:
-                client.run(lambda: __import__("formation_opt.study._evaluate"))   # warm workers
-                times[k] = _timed(sweep, tmp / f"dask{k}", DaskBackend(client=client))
-        eff["dask"] = {"workers_1_s": times[1], "workers_2_s": times[2],
-                       "efficiency": times[1] / (2 * times[2])}
-        out["parallel_efficiency_grid"] = dict(eff, cases=args.grid ** 3)
-        print(json.dumps(eff, indent=1))
+        if args.only != "grid":
+            out["forward_statics_plate"] = _statics(tmp, args)
+        if args.only != "statics":
+            out["parallel_efficiency_grid"] = _grid(tmp, args)
+    out["load_average_after"] = list(os.getloadavg())
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2))
-    print(f"written {args.out}")
+    print(f"load average {out['load_average'][0]:.2f} -> {out['load_average_after'][0]:.2f}; "
+          f"written {args.out}")
     return 0
+
+
+def _statics(tmp: Path, args) -> dict:
+    plate = _study(tmp, "rigid_plate_4.yaml", args.cases, [0], "plate")
+    t1 = _timed(plate, tmp / "p1", LocalBackend(1))
+    t2 = _timed(plate, tmp / "p2", LocalBackend(2))
+    tb, worst = fsolve_baseline(args.baseline_cases)
+    per_case_b = tb / args.baseline_cases
+    res = {
+        "cases": args.cases, "workers_1_s": t1, "workers_2_s": t2,
+        "fsolve_per_case_s": per_case_b, "fsolve_worst_residual": worst,
+        "fsolve_projected_s": per_case_b * args.cases,
+        "speedup_vs_fsolve_2_workers": per_case_b * args.cases / t2}
+    print(json.dumps(res, indent=1))
+    return res
+
+
+def _grid(tmp: Path, args) -> dict:
+    """1 vs 2 workers, local and Dask, for the adaptive split and each fixed task size."""
+    from formation_opt.study import _run
+
+    adaptive = _run.grid_cases_per_task
+    out = {"cases": args.grid ** 3}
+    for size in [None, *args.fixed_cases_per_task]:
+        label = "adaptive" if size is None else f"fixed_{size}"
+        _run.grid_cases_per_task = adaptive if size is None else (lambda n, w, s=size: s)
+        try:
+            out[label] = _grid_efficiency(tmp / label, args)
+        finally:
+            _run.grid_cases_per_task = adaptive
+        print(label, json.dumps(out[label], indent=1))
+    return out
+
+
+def _grid_efficiency(tmp: Path, args) -> dict:
+    tmp.mkdir(parents=True, exist_ok=True)
+    sweep = tmp / "grid.yaml"
+    sweep.write_text(yaml.safe_dump({
+        "kind": "grid", "mission": "point_mass_ch8.yaml", "solver": {"starts": 4},
+        "grid": {"payload_mass": np.linspace(0.2, 0.6, args.grid).round(4).tolist(),
+                 "cable_length": np.linspace(0.9, 1.4, args.grid).round(4).tolist(),
+                 "safe_distance": np.linspace(0.4, 0.8, args.grid).round(4).tolist()}}))
+    eff = {}
+    for label, make in (("local", lambda k: LocalBackend(k)),):
+        a = _timed(sweep, tmp / f"{label}1", make(1))
+        b = _timed(sweep, tmp / f"{label}2", make(2))
+        eff[label] = {"workers_1_s": a, "workers_2_s": b, "efficiency": a / (2 * b)}
+    from distributed import Client, LocalCluster
+
+    times = {}
+    for k in (1, 2):
+        with LocalCluster(n_workers=k, threads_per_worker=1, processes=True, host="127.0.0.1",
+                          dashboard_address=None) as cl, Client(cl) as client:
+            client.run(lambda: __import__("formation_opt.study._evaluate"))   # warm workers
+            times[k] = _timed(sweep, tmp / f"dask{k}", DaskBackend(client=client))
+    eff["dask"] = {"workers_1_s": times[1], "workers_2_s": times[2],
+                   "efficiency": times[1] / (2 * times[2])}
+    return eff
 
 
 if __name__ == "__main__":

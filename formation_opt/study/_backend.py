@@ -52,6 +52,10 @@ class LocalBackend:
     def describe(self) -> dict:
         return {"backend": self.name, "workers": self.workers}
 
+    def n_workers(self) -> int:
+        """Processes the tasks are shared between (sizes the tasks of a grid study)."""
+        return self.workers
+
     def run(self, fn: Callable, tasks: list[tuple]) -> Iterator[tuple[int, object]]:
         """Yield ``(task index, result)`` as tasks finish (in this process for one worker)."""
         if self.workers == 1 or len(tasks) <= 1:
@@ -110,6 +114,10 @@ class DaskBackend:
         info = self.client.scheduler_info()
         return {"backend": self.name, "scheduler": info.get("address"),
                 "workers": len(info.get("workers", {}))}
+
+    def n_workers(self) -> int:
+        """Workers connected now (at least 1; workers that join later still get tasks)."""
+        return max(1, len(self.client.scheduler_info().get("workers", {})))
 
     def run(self, fn: Callable, tasks: list[tuple]) -> Iterator[tuple[int, object]]:
         from distributed import as_completed

@@ -27,6 +27,8 @@ def consolidate(spec: StudySpec, outdir: Path, parts: list[Path], *, plot: bool 
     import pandas as pd
 
     frame = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+    if spec.kind == "grid":
+        frame = _grid_order(spec, frame)
     files = [atomic_write(outdir / "results.parquet",
                           lambda tmp: frame.to_parquet(tmp, index=False))]
     ok_col = "holdable" if spec.kind == "failure" else "success"
@@ -40,6 +42,24 @@ def consolidate(spec: StudySpec, outdir: Path, parts: list[Path], *, plot: bool 
         fig = _FIG[spec.kind](spec, frame)
         files.append(atomic_savefig(outdir / "study.png", fig))
     return files, summary, int(len(frame)), n_failed
+
+
+GRID_COLUMNS = ("case_id", *GRID_KEYS, "waypoint", "success", "status", "cost_w", "lower_bound_w",
+                "gap", "max_thrust_fraction", "min_distance_m", "solve_time_s", "message",
+                "case_time_s")
+
+
+def _grid_order(spec: StudySpec, frame):
+    """Rows in grid order (waypoints in study order within a case), columns in a fixed order:
+    the table does not depend on how the cases were split into tasks or resumed."""
+    from ._cases import case_id
+
+    rank = {case_id(p): j for j, p in enumerate(spec.grid_points())}
+    frame = frame.drop_duplicates(["case_id", "waypoint"])
+    order = frame["case_id"].map(rank)
+    frame = frame.iloc[np.argsort(order.to_numpy(), kind="stable")].reset_index(drop=True)
+    cols = [c for c in GRID_COLUMNS if c in frame] + [c for c in frame if c not in GRID_COLUMNS]
+    return frame[cols]
 
 
 def _grid_summary(spec: StudySpec, frame) -> dict:

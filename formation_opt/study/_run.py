@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -23,7 +24,8 @@ from . import _evaluate
 from ._cases import case_id, failure_mission, grid_mission
 from ._spec import StudySpec
 
-GRID_CASES_PER_TASK = 2
+GRID_TASKS_PER_WORKER = 16    # grid tasks per worker: a balanced tail, little per-task overhead
+GRID_MAX_CASES_PER_TASK = 64  # ... and at most this many cases lost by an interrupted task
 MC_CASES_PER_TASK = 500
 
 
@@ -84,14 +86,33 @@ def _nominal(spec: StudySpec):
     return system, results
 
 
-def build_tasks(spec: StudySpec) -> tuple:
-    """``(task function, [args...], [task keys], [cases per task])`` of a study."""
+def grid_cases_per_task(n_cases: int, n_workers: int) -> int:
+    """Cases per grid task: about :data:`GRID_TASKS_PER_WORKER` tasks per worker.
+
+    Larger tasks amortise the per-task cost (scheduling, pickling, one Parquet part each: it was
+    500 tasks of 2 cases for 1,000 cases); enough of them per worker keeps the last ones from
+    leaving a worker idle. At most :data:`GRID_MAX_CASES_PER_TASK`.
+    """
+    per = math.ceil(max(n_cases, 1) / (max(n_workers, 1) * GRID_TASKS_PER_WORKER))
+    return max(1, min(GRID_MAX_CASES_PER_TASK, per))
+
+
+def build_tasks(spec: StudySpec, n_workers: int = 1, done: frozenset = frozenset()) -> tuple:
+    """``(task function, [args...], [task keys], [cases per task])`` of a study.
+
+    Grid studies: only the cases whose ``case_id`` is not in ``done`` (found in the folder's
+    parts), split for ``n_workers`` workers (:func:`grid_cases_per_task`). A task takes every
+    ``n_tasks``-th remaining case (strided: expensive and cheap regions of the grid are shared
+    between tasks); the results do not depend on the split (each case is solved on its own, and
+    the consolidated table is in grid order). Other kinds: every task, keyed by its cases.
+    """
     fn, tasks, keys, sizes = None, [], [], []
     if spec.kind == "grid":
         fn = _evaluate.grid_task
-        points = spec.grid_points()
-        for a in range(0, len(points), GRID_CASES_PER_TASK):
-            chunk = points[a:a + GRID_CASES_PER_TASK]
+        todo = [p for p in spec.grid_points() if case_id(p) not in done]
+        n_tasks = math.ceil(len(todo) / grid_cases_per_task(len(todo), n_workers))
+        for a in range(n_tasks):
+            chunk = todo[a::n_tasks]
             cases = [(case_id(p), p) for p in chunk]
             tasks.append(([grid_mission(spec, p) for p in chunk], spec.mission_source,
                           spec.waypoints, spec.solver, cases))
@@ -122,6 +143,16 @@ def build_tasks(spec: StudySpec) -> tuple:
             keys.append(f"fail-{i:04d}")
             sizes.append(1)
     return fn, tasks, keys, sizes
+
+
+def _grid_cases_done(found: list[Path]) -> frozenset:
+    """``case_id``s held by the finished parts of a grid study (only that column is read)."""
+    import pyarrow.parquet as pq
+
+    done: set[str] = set()
+    for p in found:
+        done.update(pq.read_table(p, columns=["case_id"]).column("case_id").to_pylist())
+    return frozenset(done)
 
 
 def _write_part(path: Path, rows: list[dict]) -> None:
@@ -159,11 +190,21 @@ def run_study(spec: StudySpec, outdir: str | Path, backend, *, fresh: bool = Fal
     t0 = time.perf_counter()
     outdir = Path(outdir)
     parts = prepare_folder(spec, outdir, fresh)
-    fn, tasks, keys, sizes = build_tasks(spec)
-    todo = [i for i, k in enumerate(keys) if not (parts / f"{k}.parquet").exists()]
-    resumed = len(tasks) - len(todo)
-    bar = Progress("study", sum(sizes), enabled=progress, unit="cases",
-                   initial=sum(sizes) - sum(sizes[i] for i in todo))
+    if spec.kind == "grid":                   # resumed by case: any earlier split is fine
+        found = sorted(parts.glob("*.parquet"))
+        done = _grid_cases_done(found)
+        fn, tasks, keys, sizes = build_tasks(spec, backend.n_workers(), done)
+        todo, resumed = list(range(len(tasks))), len(found)
+        n_done = spec.n_cases - sum(sizes)
+        tasks_all = resumed + len(tasks)
+    else:
+        fn, tasks, keys, sizes = build_tasks(spec)
+        todo = [i for i, k in enumerate(keys) if not (parts / f"{k}.parquet").exists()]
+        resumed = len(tasks) - len(todo)
+        n_done = sum(sizes) - sum(sizes[i] for i in todo)
+        tasks_all = len(tasks)
+    bar = Progress("study", n_done + sum(sizes[i] for i in todo), enabled=progress,
+                   unit="cases", initial=n_done)
     try:
         for j, rows in backend.run(fn, [tasks[i] for i in todo]):
             i = todo[j]
@@ -172,15 +213,16 @@ def run_study(spec: StudySpec, outdir: str | Path, backend, *, fresh: bool = Fal
             bar.update(sizes[i], failed)
     finally:
         bar.close()
-    files, summary, n_rows, n_failed = consolidate(spec, outdir, [parts / f"{k}.parquet" for k in keys],
-                                                   plot=plot)
+    part_files = (sorted(parts.glob("*.parquet")) if spec.kind == "grid"
+                  else [parts / f"{k}.parquet" for k in keys])
+    files, summary, n_rows, n_failed = consolidate(spec, outdir, part_files, plot=plot)
     elapsed = time.perf_counter() - t0
-    summary.update(elapsed_s=elapsed, backend=backend.describe(), n_tasks=len(tasks),
+    summary.update(elapsed_s=elapsed, backend=backend.describe(), n_tasks=tasks_all,
                    n_tasks_resumed=resumed)
     files.append(atomic_write_json(outdir / "summary.json", summary))
-    msg = (f"{spec.kind} study: {n_rows} rows from {len(tasks)} tasks ({resumed} resumed), "
+    msg = (f"{spec.kind} study: {n_rows} rows from {tasks_all} tasks ({resumed} resumed), "
            f"{n_failed} rows not successful, in {elapsed:.1f} s")
     return StudyResult(success=True, status=Status.OPTIMAL, message=msg, kind=spec.kind,
-                       n_tasks=len(tasks), n_tasks_resumed=resumed, n_rows=n_rows,
+                       n_tasks=tasks_all, n_tasks_resumed=resumed, n_rows=n_rows,
                        n_failed_cases=n_failed, elapsed_s=elapsed, backend=backend.describe(),
                        files=files, summary=summary)

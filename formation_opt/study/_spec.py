@@ -106,6 +106,9 @@ def _number_list(ctx: KeyContext, raw: Any, key: str, *, integer: bool = False,
                                           f"got {short_repr(v)}")
         if not lo < v <= hi:
             raise ctx.fail(f"{key}[{k}]", f"expected a value in ({lo:g}, {hi:g}], got {v:.4g}")
+        if v in out:                 # a repeated value is the same case (one case_id) twice
+            raise ctx.fail(f"{key}[{k}]", f"repeats {v:g} (item {out.index(v)}); list each "
+                                          "value once")
         out.append(v)
     return tuple(out)
 
