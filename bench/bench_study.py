@@ -127,46 +127,52 @@ def _statics(tmp: Path, args) -> dict:
 
 
 def _grid(tmp: Path, args) -> dict:
-    """1 vs 2 workers, local and Dask, for the adaptive split and each fixed task size."""
+    """1 vs 2 workers, local and Dask, for the adaptive split and each fixed task size.
+
+    The splits are timed back to back under each configuration (same load, same cluster), the
+    configurations in the order local 1, local 2, Dask 1, Dask 2.
+    """
     from formation_opt.study import _run
 
     adaptive = _run.grid_cases_per_task
-    out = {"cases": args.grid ** 3}
-    for size in [None, *args.fixed_cases_per_task]:
-        label = "adaptive" if size is None else f"fixed_{size}"
-        _run.grid_cases_per_task = adaptive if size is None else (lambda n, w, s=size: s)
-        try:
-            out[label] = _grid_efficiency(tmp / label, args)
-        finally:
-            _run.grid_cases_per_task = adaptive
-        print(label, json.dumps(out[label], indent=1))
-    return out
-
-
-def _grid_efficiency(tmp: Path, args) -> dict:
-    tmp.mkdir(parents=True, exist_ok=True)
+    splits = {"adaptive": None, **{f"fixed_{k}": k for k in args.fixed_cases_per_task}}
     sweep = tmp / "grid.yaml"
     sweep.write_text(yaml.safe_dump({
         "kind": "grid", "mission": "point_mass_ch8.yaml", "solver": {"starts": 4},
         "grid": {"payload_mass": np.linspace(0.2, 0.6, args.grid).round(4).tolist(),
                  "cable_length": np.linspace(0.9, 1.4, args.grid).round(4).tolist(),
                  "safe_distance": np.linspace(0.4, 0.8, args.grid).round(4).tolist()}}))
-    eff = {}
-    for label, make in (("local", lambda k: LocalBackend(k)),):
-        a = _timed(sweep, tmp / f"{label}1", make(1))
-        b = _timed(sweep, tmp / f"{label}2", make(2))
-        eff[label] = {"workers_1_s": a, "workers_2_s": b, "efficiency": a / (2 * b)}
+    times: dict = {label: {} for label in splits}
+
+    def run_splits(name: str, k: int, backend) -> None:
+        for label, size in splits.items():
+            _run.grid_cases_per_task = adaptive if size is None else (lambda n, w, s=size: s)
+            try:
+                t = _timed(sweep, tmp / f"{label}-{name}{k}", backend)
+            finally:
+                _run.grid_cases_per_task = adaptive
+            times[label].setdefault(name, {})[f"workers_{k}_s"] = t
+            print(f"{label:10s} {name:5s} {k} worker(s): {t:6.2f} s (load "
+                  f"{os.getloadavg()[0]:.2f})", flush=True)
+
+    for k in (1, 2):
+        run_splits("local", k, LocalBackend(k))
     from distributed import Client, LocalCluster
 
-    times = {}
     for k in (1, 2):
         with LocalCluster(n_workers=k, threads_per_worker=1, processes=True, host="127.0.0.1",
                           dashboard_address=None) as cl, Client(cl) as client:
-            client.run(lambda: __import__("formation_opt.study._evaluate"))   # warm workers
-            times[k] = _timed(sweep, tmp / f"dask{k}", DaskBackend(client=client))
-    eff["dask"] = {"workers_1_s": times[1], "workers_2_s": times[2],
-                   "efficiency": times[1] / (2 * times[2])}
-    return eff
+            # warm workers: the task code and CasADi imported before timing
+            client.run(lambda: [__import__(m) for m in ("formation_opt.study._evaluate",
+                                                        "formation_opt.formation")])
+            run_splits("dask", k, DaskBackend(client=client))
+    out = {"cases": args.grid ** 3}
+    for label, by in times.items():
+        for r in by.values():
+            r["efficiency"] = r["workers_1_s"] / (2 * r["workers_2_s"])
+        out[label] = by
+        print(label, json.dumps(by, indent=1))
+    return out
 
 
 if __name__ == "__main__":
