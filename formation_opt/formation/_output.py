@@ -12,9 +12,8 @@ import os
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
-from ..core import OutputSet, atomic_savefig, atomic_write_csv, atomic_write_json
+from ..core import OutputSet, atomic_savefig, atomic_write, atomic_write_json, write_csv_columns
 from ..model import System, attachment_points, matrix_to_rpy
 from ._mission import MissionResult
 from ._plot import plot_formations  # noqa: F401 (formations.png; re-exported)
@@ -29,9 +28,9 @@ FORMATION_COLUMNS = [
 ]
 
 
-def formations_frame(system: System, mission: MissionResult,
-                     flown_times_s=None) -> pd.DataFrame:
-    """One row per waypoint and drone (the README's formations.csv columns plus diagnostics).
+def formations_columns(system: System, mission: MissionResult,
+                       flown_times_s=None) -> dict[str, np.ndarray]:
+    """formations.csv's columns (:data:`FORMATION_COLUMNS`): one row per waypoint and drone.
 
     ``t`` is the planned waypoint time, ``t_flown`` the time it is reached on the trajectory
     after time stretching (``flown_times_s``; empty when no trajectory was built).
@@ -51,7 +50,17 @@ def formations_frame(system: System, mission: MissionResult,
                 f.tensions_n[i], *f.thrusts_n[i], float(np.linalg.norm(f.thrusts_n[i])),
                 f.power_w[i], tilt, *w.position_m, *rpy,
             ])
-    return pd.DataFrame(rows, columns=FORMATION_COLUMNS)
+    cols = list(zip(*rows)) if rows else [()] * len(FORMATION_COLUMNS)
+    return {name: np.asarray(col, dtype=object if name in ("drone", "status") else None)
+            for name, col in zip(FORMATION_COLUMNS, cols)}
+
+
+def formations_frame(system: System, mission: MissionResult, flown_times_s=None):
+    """:func:`formations_columns` as a ``pandas.DataFrame`` (what formations.csv reads back as)."""
+    import pandas as pd
+
+    return pd.DataFrame(formations_columns(system, mission, flown_times_s),
+                        columns=FORMATION_COLUMNS)
 
 
 def summary_dict(system: System, mission: MissionResult, extra: dict | None = None) -> dict:
@@ -126,9 +135,9 @@ def write_outputs(system: System, mission: MissionResult, outdir: str | os.PathL
 
 def _stage_outputs(system: System, mission: MissionResult, out: OutputSet, plot: bool,
                    extra: dict | None, flown_times_s=None) -> list[Path]:
-    frame = formations_frame(system, mission, flown_times_s)
-    atomic_write_csv(out.stage("formations.csv"), frame, float_format=FLOAT_FORMAT)
-    check_written(out.stage("formations.csv"), frame)
+    cols = formations_columns(system, mission, flown_times_s)
+    atomic_write_csv(out.stage("formations.csv"), cols, float_format=FLOAT_FORMAT)
+    check_written(out.stage("formations.csv"), cols)
     files = [out.final("formations.csv")]
     if plot:
         atomic_savefig(out.stage("formations.png"), plot_formations(system, mission))
@@ -138,18 +147,39 @@ def _stage_outputs(system: System, mission: MissionResult, out: OutputSet, plot:
     return files
 
 
-def check_written(path: Path, frame: pd.DataFrame) -> None:
+def atomic_write_csv(path: Path, columns: dict, float_format: str | None = None) -> Path:
+    """Write ``columns`` (name -> array) as a CSV atomically: the text pandas' ``to_csv`` writes
+    (``core.write_csv_columns``), without importing pandas."""
+    def write(tmp: str) -> None:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            write_csv_columns(fh, list(columns), list(columns.values()), float_format=float_format)
+    return atomic_write(path, write)
+
+
+def check_written(path: Path, columns) -> None:
     """Read a written CSV back: its numbers must be the verified doubles, bit for bit.
+
+    The numeric fields are parsed with Python's correctly rounded ``float`` (what pandas >= 3
+    reads too); ``columns`` maps names to arrays (a DataFrame works as well).
 
     Raises
     ------
     RuntimeError
-        When the file does not reproduce ``frame`` (a writer that lost digits).
+        When the file does not reproduce ``columns`` (a writer that lost digits).
     """
-    back = pd.read_csv(path)
-    num = frame.select_dtypes("number").columns
-    a = frame[num].to_numpy(float)
-    b = back[num].to_numpy(float)
+    import csv
+
+    num = [c for c in columns if np.asarray(columns[c]).dtype.kind in "fiu"]
+    a = np.column_stack([np.asarray(columns[c], float) for c in num]) if num else np.zeros((0, 0))
+    with open(path, encoding="utf-8", newline="") as fh:
+        rows = list(csv.reader(fh))
+    head, body = (rows[0], rows[1:]) if rows else ([], [])
+    try:
+        idx = [head.index(c) for c in num]
+        b = np.array([[float(r[j]) if r[j] != "" else np.nan for j in idx] for r in body],
+                     dtype=float).reshape(len(body), len(idx))
+    except (ValueError, IndexError):
+        b = np.zeros((0, 0))
     if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
         worst = float(np.nanmax(np.abs(a - b))) if a.shape == b.shape else float("nan")
         raise RuntimeError(f"{path.name} does not reproduce the verified numbers (worst "

@@ -22,10 +22,9 @@ import re
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 from scipy.interpolate import PPoly
 
-from ..core import InputError, atomic_write_csv
+from ..core import InputError, atomic_write, write_csv_columns
 
 AXES = ("x", "y", "z", "yaw")
 DEGREE = 7
@@ -40,7 +39,7 @@ def safe_name(name: str) -> str:
     return s or "drone"
 
 
-def to_frame(poly: PPoly) -> pd.DataFrame:
+def to_frame(poly: PPoly):
     """The rows of one drone's file.
 
     Parameters
@@ -54,13 +53,19 @@ def to_frame(poly: PPoly) -> pd.DataFrame:
     pandas.DataFrame
         Columns :data:`HEADER`, one row per piece.
     """
+    import pandas as pd
+
+    return pd.DataFrame(_table(poly), columns=HEADER)
+
+
+def _table(poly: PPoly) -> np.ndarray:
+    """The numbers of :func:`to_frame`, shape (P, 1 + 4 * 8)."""
     K, P, D = poly.c.shape if poly.c.ndim == 3 else (0, 0, 0)
     if D != 4 or K > DEGREE + 1:
         raise ValueError(f"expected 4 axes of degree <= 7, got coefficients of shape {poly.c.shape}")
     c = np.zeros((P, 4, DEGREE + 1))
     c[:, :, :K] = np.moveaxis(poly.c[::-1], 0, -1)   # (P, 4, K) ascending powers
-    data = np.column_stack([np.diff(poly.x), c.reshape(P, -1)])
-    return pd.DataFrame(data, columns=HEADER)
+    return np.column_stack([np.diff(poly.x), c.reshape(P, -1)])
 
 
 def write_crazyswarm(path: str | os.PathLike, poly: PPoly) -> Path:
@@ -76,7 +81,12 @@ def write_crazyswarm(path: str | os.PathLike, poly: PPoly) -> Path:
         raise ValueError(f"a Crazyswarm file needs at least {MIN_PIECES} pieces, got {n_pieces}")
     if not np.all(np.diff(poly.x) > 0):
         raise ValueError("every piece needs a positive duration")
-    return atomic_write_csv(path, to_frame(poly), float_format="%.17g")  # round-trip exact
+    data = _table(poly)
+
+    def write(tmp: str) -> None:            # the text of pandas' to_csv, without pandas
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            write_csv_columns(fh, HEADER, list(data.T), float_format="%.17g")  # round-trip exact
+    return atomic_write(path, write)
 
 
 def read_crazyswarm(path: str | os.PathLike) -> PPoly:
@@ -95,6 +105,8 @@ def read_crazyswarm(path: str | os.PathLike) -> PPoly:
     p = Path(path)
     if not p.is_file():
         raise InputError("file not found", source=str(path))
+    import pandas as pd
+
     df = pd.read_csv(p)
     missing = [c for c in HEADER[:25] if c not in df.columns]
     if missing:
