@@ -206,6 +206,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--baseline", default=None, help="git revision to compare with in the same run")
     ap.add_argument("--json", type=Path, default=OUT / "bench_cli.json")
+    ap.add_argument("--dynamic", action="store_true",
+                    help="trajectory.dynamic: true (default false: the quasi-static references "
+                         "the issue-13 target was set on; rigid_plate_4.yaml itself now says true)")
     args = ap.parse_args(argv)
     import yaml
 
@@ -214,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
 
     OUT.mkdir(parents=True, exist_ok=True)
     mission = OUT / f"mission_{args.waypoints}wp.yaml"
-    mission.write_text(yaml.safe_dump(mission_data(args.waypoints), sort_keys=False))
+    doc = mission_data(args.waypoints, trajectory={"dynamic": bool(args.dynamic)})
+    mission.write_text(yaml.safe_dump(doc, sort_keys=False))
     script = Path(sys.executable).parent / "formation-opt"
     script = script if script.is_file() else None
     trees = {"current": ROOT}

@@ -79,9 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--intermediate", type=int, default=None,
                     help="trajectory.intermediate (default: the package default, 10)")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default: a temp dir)")
+    ap.add_argument("--dynamic", action="store_true",
+                    help="trajectory.dynamic: true (default false, the quasi-static baseline)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    traj_opts = {} if args.intermediate is None else {"intermediate": args.intermediate}
+    traj_opts = {"dynamic": bool(args.dynamic)}
+    if args.intermediate is not None:
+        traj_opts["intermediate"] = args.intermediate
     system = make_mission(args.waypoints, trajectory=traj_opts)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:

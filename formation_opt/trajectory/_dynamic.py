@@ -29,7 +29,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import make_interp_spline, make_lsq_spline
-from scipy.ndimage import gaussian_filter1d
 
 from ..core import InputError
 from ..formation import FormationResult, FormationSolver, Motion, inertial_moment, payload_inertia
@@ -475,6 +474,8 @@ def apply_dynamic(system: System, solver: FormationSolver, fits: list, opts,
         tk = tau[m]
         if sigma > 0 and system.controller.model != "integral" and \
                 settings.feedforward != "velocity_acceleration":
+            from scipy.ndimage import gaussian_filter1d  # lazy: 50 ms of import for one path
+
             h = f.T * (tk[1] - tk[0])
             ref[m] = q[m] + gaussian_filter1d(E[m], sigma / h, axis=0, mode="nearest")
         spl = _lsq_spline(tk, ref[m], f.T)
