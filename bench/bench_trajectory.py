@@ -34,6 +34,13 @@ from formation_opt.trajectory._output import write_trajectories  # noqa: E402
 def make_mission(n_waypoints: int, seed: int = 0, dt: float = 3.0,
                  trajectory: dict | None = None) -> fo.System:
     """rigid_plate_4's system with a generated ``n_waypoints`` mission."""
+    data = mission_data(n_waypoints, seed, dt, trajectory)
+    return fo.system_from_dict(data, source=f"<bench: {n_waypoints} waypoints>")
+
+
+def mission_data(n_waypoints: int, seed: int = 0, dt: float = 3.0,
+                 trajectory: dict | None = None) -> dict:
+    """The mission document of :func:`make_mission` (plain data: can be written as YAML)."""
     data = fo.read_yaml(ROOT / "data" / "rigid_plate_4.yaml")
     rng = np.random.default_rng(seed)
     pos = np.array([0.0, 0.0, 1.0])
@@ -51,7 +58,7 @@ def make_mission(n_waypoints: int, seed: int = 0, dt: float = 3.0,
     data["mission"] = {"waypoints": wps}
     if trajectory:
         data["trajectory"] = trajectory
-    return fo.system_from_dict(data, source=f"<bench: {n_waypoints} waypoints>")
+    return data
 
 
 def run_once(system: fo.System, outdir: Path) -> dict:
@@ -72,9 +79,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--intermediate", type=int, default=None,
                     help="trajectory.intermediate (default: the package default, 10)")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default: a temp dir)")
+    ap.add_argument("--dynamic", action="store_true",
+                    help="trajectory.dynamic: true (default false, the quasi-static baseline)")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args(argv)
-    traj_opts = {} if args.intermediate is None else {"intermediate": args.intermediate}
+    traj_opts = {"dynamic": bool(args.dynamic)}
+    if args.intermediate is not None:
+        traj_opts["intermediate"] = args.intermediate
     system = make_mission(args.waypoints, trajectory=traj_opts)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
