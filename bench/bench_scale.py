@@ -57,10 +57,12 @@ def starts_for(n: int) -> int:
     return 4 if n <= 20 else 2
 
 
-def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None) -> dict:
+def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None,
+         continuation: float | None = None) -> dict:
     t = time.perf_counter()
     sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs=mode, seed=seed, large_team=12,
-                                                      time_limit_s=time_limit_s))
+                                                      time_limit_s=time_limit_s,
+                                                      continuation=continuation))
     build = time.perf_counter() - t
     t = time.perf_counter()
     r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
@@ -142,6 +144,8 @@ def main(argv=None) -> int:
     ap.add_argument("--time-limit", type=float, default=None,
                     help="SolverOptions.time_limit_s of each solve (default: none)")
     ap.add_argument("--no-warm", action="store_true", help="skip the n = 3 warm-path timing")
+    ap.add_argument("--continuation", type=float, default=None,
+                    help="also SolverOptions(continuation=F) (active pairs), same starts")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
     rows = []
@@ -154,9 +158,17 @@ def main(argv=None) -> int:
         if not act["verified"]:
             print(f"     active path: {act['status']}: {act['message']}", flush=True)
         full = ours(s, "all", k, a.seed, a.time_limit) if n <= a.all_max else None
+        cont = None
+        if a.continuation is not None and n > 12:
+            cont = ours(s, "auto", k, a.seed, a.time_limit, a.continuation)
+            print(f"     continuation {a.continuation}: {cont['time_s']:.3f} s (constructor "
+                  f"{cont['build_s']:.2f} s), {cont['cost_w']:.4f} W, verified "
+                  f"{cont['verified']}, {cont['safe_rows']} rows, {cont['status']}; "
+                  f"{cont['time_s'] / act['time_s']:.2f}x the active path", flush=True)
         sq = slsqp(s, k, a.seed) if n <= a.slsqp_max else None
         fd = slsqp(s, k, a.seed, exact=False) if n <= a.fd_max else None
-        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "slsqp_exact": sq,
+        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "continuation": cont,
+               "slsqp_exact": sq,
                "slsqp_fd": fd}
         if fd:
             print(f"     SLSQP finite differences: {fd['time_s']:.3f} s, {fd['cost_w']:.4f} W, "

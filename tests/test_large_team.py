@@ -167,3 +167,20 @@ def test_time_limit_stops_after_the_first_start():
 def test_bad_limits_are_input_errors(bad):
     with pytest.raises(fo.InputError):
         fo.SolverOptions(**bad)
+
+
+def test_continuation_answer_is_verified_against_all_pairs():
+    """continuation=0.5 on an 18-drone team: the answer is safe against every pair (numpy
+    here) and within 1e-3 of the direct multistart from the same number of starts
+    (both local optima of the same problem; the hand check is the all-pairs gap)."""
+    s = random_team(18, seed=4)
+    pos = np.array([0.0, 0.0, 1.0])
+    sol = fo.FormationSolver(s, fo.SolverOptions(seed=1, continuation=0.5))
+    r = sol.solve(pos, starts=2)
+    assert r.success and r.origin == "continuation"
+    assert min_gap(s, r.positions_m) > -1e-6
+    direct = fo.FormationSolver(s, fo.SolverOptions(seed=1)).solve(pos, starts=2)
+    assert direct.success
+    assert r.cost_w <= direct.cost_w * (1 + 1e-3)
+    with pytest.raises(fo.InputError):
+        fo.SolverOptions(continuation=1.0)

@@ -82,6 +82,12 @@ class SolverOptions:
         always solved; later starts and growth rounds only while time is left, and IPOPT
         stops each run at this budget (``max_wall_time``). A solve that ran out of time says
         so in its message (``not_converged`` when nothing verified was found).
+    continuation : float or None
+        Large teams only, opt-in: solve the multistart first with every safe distance scaled
+        by this fraction (e.g. 0.5), then once at the full distances from its best answer
+        (cold IPOPT, rows for every pair closer than 2 d there, growth as usual). Measured at
+        the n = 100 generated ring (docs/performance.md, "Large teams"): faster and lower than
+        the direct multistart from the same starts; None (default): the direct multistart.
     progress : bool
         Report progress of a large team's solves on stderr (``formation_opt.core.Progress``:
         a line at most every 10 s, a tqdm bar on a terminal; silent for quick solves). Only
@@ -106,6 +112,7 @@ class SolverOptions:
     workers: int = 1
     max_growth_rounds: int = 20
     time_limit_s: float | None = None
+    continuation: float | None = None
     progress: bool = True
 
     def starts_for(self, n: int) -> int:
@@ -153,6 +160,9 @@ class SolverOptions:
                                                   and self.time_limit_s > 0):
             raise InputError(f"expected time_limit_s > 0 or None, got {self.time_limit_s!r}",
                              key="time_limit_s")
+        if self.continuation is not None and not 0 < self.continuation < 1:
+            raise InputError(f"expected 0 < continuation < 1 or None, got "
+                             f"{self.continuation!r}", key="continuation")
         if not 0 < self.max_tilt_deg < 90:
             raise InputError(f"expected 0 < max_tilt_deg < 90, got {self.max_tilt_deg}",
                              key="max_tilt_deg")

@@ -95,6 +95,13 @@ class FormationSolver:
                                                       SPREAD_PAIR_FACTOR)
         self._nlps: dict = {}
         self.nlp: CompiledNLP = self._build()
+        self._relaxed = None   # the solver at scaled safe distances (options.continuation)
+        if self.options.continuation is not None and system.n > self.options.large_team:
+            c = system.constraints
+            scaled = replace(system, constraints=replace(
+                c, safe_distance_m=c.safe_distance_m * self.options.continuation))
+            self._relaxed = FormationSolver(scaled, replace(
+                self.options, continuation=None, progress=False))
         self.lower_bound_w, _ = vertical_lower_bound(system)
         if self._announce():
             note(f"formation: {system.n} drones: NLP built ({self.n_safe_rows} safe-distance "
@@ -456,9 +463,13 @@ class FormationSolver:
                 need_multistart = True
         if need_multistart:
             self._compared = (pos, R, 0)
-            x0s = self._multistart_starts(starts, rng, pos, R)
-            self._cover_starts(x0s)
-            attempts.extend(self._run_cold_many(x0s, par, "multistart"))
+            cont = self._continued(starts, rng, pos, R, par, motion)
+            if cont is not None:
+                attempts.append(cont)
+            else:
+                x0s = self._multistart_starts(starts, rng, pos, R)
+                self._cover_starts(x0s)
+                attempts.extend(self._run_cold_many(x0s, par, "multistart"))
         self._complete_safe_pairs(attempts, par, pos, R, self.options.max_growth_rounds)
         if not self._out_of_time() and self._add_clearance_rows(attempts, pos, R):
             # a cable came too close: re-solve (bounded: the clearance rows only grow)
@@ -466,6 +477,27 @@ class FormationSolver:
                                     previous_positions_m=previous_positions_m, refresh=refresh,
                                     motion=motion)
         return self._pick(attempts, pos, R, par, prev, t0)
+
+    def _continued(self, starts, rng, pos, R, par, motion) -> _Attempt | None:
+        """``options.continuation``: the multistart at scaled safe distances, then one cold
+        solve at the full ones from its answer (None: off, or the scaled solve failed)."""
+        if self._relaxed is None:
+            return None
+        self._relaxed.on_solve = self.on_solve
+        self._relaxed._deadline = self._deadline
+        self._relaxed._limits = self._limits
+        try:
+            r = self._relaxed._solve_once(pos, R, starts=starts, rng=rng, motion=motion)
+        finally:
+            self._relaxed.on_solve = None
+            self._relaxed._deadline = None
+        if not r.success:
+            return None
+        new = close_left_out(self.system, r.positions_m, self.safe_pairs, self.reach_pairs, 2.0)
+        if new:
+            self.safe_pairs |= new
+            self.nlp = self._build()
+        return self._run("cold", r.x, par, origin="continuation")
 
     def _refresh_count(self, pos, R) -> int:
         """Fresh comparison starts of a default warm solve (SolverOptions.refresh_every)."""
