@@ -83,7 +83,7 @@ def run_solve(args: argparse.Namespace) -> int:
             out.check_targets(FORMATION_FILES)
         if out.recovered and not quiet:
             note(f"solve: {out.outdir}: {out.recovered}")
-        options = SolverOptions(starts=starts, refresh_starts=refresh, seed=seed)
+        options = SolverOptions(starts=starts, refresh_starts=refresh, seed=seed, progress=not quiet)
         solver = FormationSolver(system, options)
         n_wp = len(system.waypoints)
         total = options.starts_for(system.n) + (n_wp - 1) * (1 + refresh) + audit * n_wp
