@@ -80,8 +80,10 @@ class SolverOptions:
     time_limit_s : float or None
         Wall-time budget of one :meth:`FormationSolver.solve` (None: none). The first start is
         always solved; later starts and growth rounds only while time is left, and IPOPT
-        stops each run at this budget (``max_wall_time``). A solve that ran out of time says
-        so in its message (``not_converged`` when nothing verified was found).
+        stops each run at this budget (``max_wall_time``), so a solve ends within about twice
+        it (on a process pool, ``workers > 1``, every start of the multistart runs, each
+        bounded by ``max_wall_time``). A solve that ran out of time says so in its message
+        (``not_converged`` when nothing verified was found).
     continuation : float or None
         Large teams only, opt-in: solve the multistart first with every safe distance scaled
         by this fraction (e.g. 0.5), then once at the full distances from its best answer
