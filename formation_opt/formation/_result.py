@@ -113,6 +113,7 @@ class _Attempt:
     verification: FormationCheck | None
     origin: str
     physics: _Physics | None = None
+    x0: np.ndarray | None = None   # the initial point of the IPOPT run (growth re-solves)
 
     @property
     def good(self) -> bool:

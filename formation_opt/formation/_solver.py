@@ -266,7 +266,9 @@ class FormationSolver:
                "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
                "return_status": str(st.get("return_status", "unknown")),
                "iter_count": int(st.get("iter_count", 0))}
-        return self._attempt(raw, par, origin)
+        att = self._attempt(raw, par, origin)
+        att.x0 = np.asarray(x0, float)
+        return att
 
     def _attempt(self, raw: dict, par, origin: str) -> _Attempt:
         """An attempt from IPOPT's raw answer (in-process or from a pool worker), verified."""
@@ -295,7 +297,10 @@ class FormationSolver:
                 out.append(self._run("cold", x0, par, origin=origin))
             return out
         pool = self._get_pool(w)
-        return [self._attempt(raw, par, origin) for raw in pool.map(self._rows_key(), x0s, par)]
+        out = [self._attempt(raw, par, origin) for raw in pool.map(self._rows_key(), x0s, par)]
+        for a, x0 in zip(out, x0s):
+            a.x0 = np.asarray(x0, float)
+        return out
 
     def _rows_key(self) -> tuple:
         return (frozenset(self.clearance_pairs),
@@ -531,7 +536,10 @@ class FormationSolver:
 
         An attempt whose solution breaks a safe distance that has no row gets the rows of every
         left-out pair that came close in it (the NLP is rebuilt once per new set) and is solved
-        again from where it stopped; the others are kept as they are.
+        again, a large team's from its own start (as if the rows had been there from the
+        beginning: at the generated n = 100 ring this needed one rebuild less and landed
+        lower, docs/performance.md), a small team's from where it stopped; the others are
+        kept as they are.
         """
         if self.safe_pairs is None:
             return
@@ -572,7 +580,9 @@ class FormationSolver:
             if self._progress is not None and self._progress.total is not None:
                 self._progress.total += len(redo)      # the re-solves of this growth round
             for k in redo:
-                attempts[k] = self._run("cold", attempts[k].x, par, origin=attempts[k].origin)
+                a = attempts[k]
+                x0 = a.x0 if large and a.x0 is not None else a.x
+                attempts[k] = self._run("cold", x0, par, origin=a.origin)
 
     # ------------------------------------------------------------------ cable clearance
     def _add_clearance_rows(self, attempts, pos, R, max_pairs: int = 400) -> bool:
