@@ -22,26 +22,25 @@ from ..model import (
     thrust_vectors,
     vertical_lower_bound,
 )
-from ._clearance import clearances, close_pairs
 from ._dynamic import Motion
 from ._feasibility import necessary_conditions
 from ._nlp import CompiledNLP, build_nlp, describe_violations, violations
 from ._pairs import (
-    GROW_FACTOR,
     close_left_out,
     initial_pairs,
     near_pairs,
-    pattern_start,
     reach_pairs,
 )
 from ._pool import StartPool, resolve_workers
 from ._problem import FormationProblem, SolverOptions
 from ._result import FormationResult, _Attempt, _Physics  # noqa: F401  (FormationResult re-exported)
-from ._spread import SPREAD_PAIR_FACTOR, outward_slopes, spread_start
+from ._rows import RowsMixin
+from ._spread import SPREAD_PAIR_FACTOR
+from ._starts import StartsMixin
 from ._verify import verify_formation
 
 
-class FormationSolver:
+class FormationSolver(StartsMixin, RowsMixin):
     """Solve the corrected eq. 8.3 for one system at any payload pose.
 
     Parameters
@@ -138,122 +137,6 @@ class FormationSolver:
     def n_safe_rows(self) -> int:
         """Safe-distance rows in the NLP now."""
         return sum(g.rows.stop - g.rows.start for g in self.nlp.groups if g.name == "safe_distance")
-
-    # ------------------------------------------------------------------ starts
-    def random_start(self, rng: np.random.Generator, position_m, rotation) -> np.ndarray:
-        """A random initial point ``x = [q_1..q_n, T_1..T_n]``.
-
-        Most starts splay the cables outward from the payload (each drone's azimuth is its
-        attachment's direction from the attachment centroid, or evenly spaced in random order
-        for a point mass, perturbed by 20 degrees); the others draw every azimuth uniformly.
-        Splayed starts are the better guess for large teams (at n = 50 they converge in about
-        half the iterations, to lower costs), so their share grows from 1/2 (n <= 6) to 4/5.
-        Tilts are uniform in solid angle up to ``max_tilt_deg``.
-        """
-        s = self.system
-        n = s.n
-        p = attachment_points(s, position_m, rotation)
-        tilt = np.arccos(rng.uniform(np.cos(np.radians(self.options.max_tilt_deg)), 1.0, n))
-        if rng.random() < (0.5 if n <= 6 else 0.8):
-            h = p[:, :2] - p[:, :2].mean(axis=0)
-            if np.all(np.linalg.norm(h, axis=1) > 1e-6):
-                az = np.arctan2(h[:, 1], h[:, 0])
-            else:
-                az = rng.permutation(n) * 2 * np.pi / n + rng.uniform(0, 2 * np.pi)
-            az = az + rng.normal(0.0, np.radians(20.0), n)
-        else:
-            az = rng.uniform(0.0, 2 * np.pi, n)
-        u = np.stack([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)], axis=1)
-        q = p + s.cable_lengths_m[:, None] * u
-        T = np.full(n, max(s.payload.mass_kg * s.gravity / n, 1e-3)) / np.cos(tilt)
-        return np.concatenate([q.ravel(), np.maximum(T, s.constraints.min_tension_n)])
-
-    def pattern_start(self, position_m, rotation) -> np.ndarray:
-        """The deterministic splayed pattern of a large team (its first spread start starts here).
-
-        Every cable tilted outward along its attachment's azimuth from the attachment centroid
-        (evenly spaced azimuths for a point mass), 35 degrees, or staggered over rings of tilts
-        15-65 degrees when one ring cannot hold the team at its safe distances.
-
-        Returns
-        -------
-        ndarray, shape (4 n,)
-        """
-        return pattern_start(self.system, position_m, rotation)
-
-    def _deterministic_spreads(self, position_m, rotation) -> list[np.ndarray]:
-        """The two deterministic spread starts (from the staggered pattern and from a mild
-        outward splay); computed once per payload rotation and moved with the position."""
-        s = self.system
-        R = np.asarray(rotation, float)
-        key = np.round(R, 12).tobytes()
-        if key not in self._spreads:
-            z = np.zeros(3)
-            p = attachment_points(s, z, R)
-            c = pattern_start(s, z, R)[:3 * s.n].reshape(-1, 3) - p
-            h0 = [c[:, :2] / np.maximum(c[:, 2:3], 1e-3), outward_slopes(s, z, R)]
-            self._spreads[key] = [spread_start(s, z, R, h, self._spread_pairs()) for h in h0]
-        n = s.n
-        shift = np.concatenate([np.tile(np.asarray(position_m, float), n), np.zeros(n)])
-        return [x + shift for x in self._spreads[key]]
-
-    def _spread_pairs(self):
-        return self.reach_pairs if self.reach_pairs else reach_pairs(self.system)
-
-    def multistart_start(self, k: int, rng: np.random.Generator, position_m, rotation
-                         ) -> np.ndarray:
-        """The ``k``-th start of the multistart, shape (4 n,).
-
-        Small teams (``n <= options.large_team``): a random start (:meth:`random_start`).
-        Large teams: spread starts (``formation/_spread.py``): cables tilted just enough to keep
-        every pair apart, found from the staggered pattern (``k = 0``), from a mild outward
-        splay (``k = 1``) and from that splay with random slopes added (``k >= 2``, ``rng``).
-        """
-        s = self.system
-        if s.n <= self.options.large_team:
-            return self.random_start(rng, position_m, rotation)
-        if k < 2:
-            return self._deterministic_spreads(position_m, rotation)[k]
-        return spread_start(s, position_m, rotation, self._random_slopes(rng, position_m, rotation),
-                            self._spread_pairs())
-
-    def _random_slopes(self, rng, position_m, rotation) -> np.ndarray:
-        n = self.system.n
-        return outward_slopes(self.system, position_m, rotation) + rng.normal(0.0, 0.3, (n, 2))
-
-    def _multistart_starts(self, starts: int, rng, pos, R) -> list[np.ndarray]:
-        """The starts ``multistart_start(k)`` for ``k < starts``; a large team's random spread
-        starts are computed on the pool when there is one (same draws, same order)."""
-        w = min(resolve_workers(self.options.workers), starts)
-        if self.system.n <= self.options.large_team or starts <= 2 or w <= 1:
-            out = []
-            for k in range(starts):   # (a big team's spread starts take a while each)
-                if out and self._out_of_time():
-                    self._limits.append(f"time limit ({self.options.time_limit_s:g} s) reached "
-                                        f"after {len(out)} of {starts} starts")
-                    break
-                out.append(self.multistart_start(k, rng, pos, R))
-            return out
-        slopes = [self._random_slopes(rng, pos, R) for _ in range(2, starts)]
-        return (self._deterministic_spreads(pos, R)
-                + self._get_pool(w).spreads(pos, R, slopes, self._spread_pairs()))
-
-    def transported(self, previous: FormationResult, position_m, rotation) -> np.ndarray:
-        """``previous``'s solution moved rigidly with the payload to a new pose.
-
-        Drone positions follow the payload, ``q' = q_L' + R' R^T (q - q_L)``, so every cable
-        keeps its length and its direction in the payload frame; tensions are kept. This is the
-        warm start (and the reference for continuity) at the next waypoint.
-
-        Returns
-        -------
-        ndarray, shape (4 n,)
-        """
-        n = self.system.n
-        q = previous.x[:3 * n].reshape(n, 3)
-        Rn = np.asarray(rotation, float) @ previous.rotation.T
-        q_new = np.asarray(position_m, float)[None, :] + (q - previous.position_m[None, :]) @ Rn.T
-        return np.concatenate([q_new.ravel(), previous.x[3 * n:]])
 
     def _run(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
         solver = self.nlp.warm if which == "warm" else self.nlp.cold
@@ -516,95 +399,6 @@ class FormationSolver:
                 return 0
         self._compared = (pos, R, 0)
         return o.refresh_starts
-
-    # ------------------------------------------------------------------ active safe pairs
-    def _cover_starts(self, x0s) -> None:
-        """Large teams: give every pair close in any start a row before solving (one rebuild
-        at most), so that IPOPT does not run through a left-out pair on its way."""
-        if self.safe_pairs is None or self.system.n <= self.options.large_team:
-            return
-        new: set = set()
-        for x0 in x0s:
-            new |= close_left_out(self.system, x0[:3 * self.system.n].reshape(-1, 3),
-                                  self.safe_pairs | new, self.reach_pairs, SPREAD_PAIR_FACTOR)
-        if new:
-            self.safe_pairs |= new
-            self.nlp = self._build()
-
-    def _complete_safe_pairs(self, attempts, par, pos, R, max_rounds: int = 20) -> None:
-        """Grow the active set until no converged attempt violates a left-out pair.
-
-        An attempt whose solution breaks a safe distance that has no row gets the rows of every
-        left-out pair that came close in it (the NLP is rebuilt once per new set) and is solved
-        again, a large team's from its own start (as if the rows had been there from the
-        beginning: at the generated n = 100 ring this needed one rebuild less and landed
-        lower, docs/performance.md), a small team's from where it stopped; the others are
-        kept as they are.
-        """
-        if self.safe_pairs is None:
-            return
-        large = self.system.n > self.options.large_team
-        check_clearance = (self.system.constraints.cable_clearance_m > 0
-                           or np.any(self.system.rotor_radii_m))
-        for rnd in range(max_rounds + 1):
-            redo, new, new_clr = [], set(), set()
-            for k, a in enumerate(attempts):
-                if a.physics is None:
-                    continue
-                add, add_clr = set(), set()
-                if "safe_distance" in a.verification.failed:
-                    # large teams: a wider margin, so that fewer rounds (rebuilds) are needed
-                    add = close_left_out(self.system, a.physics.positions_m, self.safe_pairs,
-                                         self.reach_pairs, 1.6 if large else GROW_FACTOR)
-                if check_clearance and "cable_clearance" in a.verification.failed:
-                    # large teams: cable pairs that came close are added here too, and only the
-                    # offending candidate is solved again (not the whole multistart)
-                    add_clr = close_pairs(clearances(self.system, pos, R, a.physics.positions_m)
-                                          ) - self.clearance_pairs
-                if add or add_clr:
-                    redo.append(k)
-                    new |= add
-                    new_clr |= add_clr
-            if not new and not new_clr:
-                return
-            if rnd == max_rounds or self._out_of_time():
-                why = (f"time limit ({self.options.time_limit_s:g} s) reached"
-                       if rnd < max_rounds else f"max_growth_rounds={max_rounds} reached")
-                self._limits.append(f"{why} while {len(redo)} of {len(attempts)} candidates "
-                                    f"still broke a safe distance or cable clearance without an "
-                                    f"NLP row")
-                return
-            self.safe_pairs |= new
-            self.clearance_pairs |= new_clr
-            self.nlp = self._build()
-            if self._progress is not None and self._progress.total is not None:
-                self._progress.total += len(redo)      # the re-solves of this growth round
-            for k in redo:
-                a = attempts[k]
-                x0 = a.x0 if large and a.x0 is not None else a.x
-                attempts[k] = self._run("cold", x0, par, origin=a.origin)
-
-    # ------------------------------------------------------------------ cable clearance
-    def _add_clearance_rows(self, attempts, pos, R, max_pairs: int = 400) -> bool:
-        """Add the NLP rows of cable pairs that came close in a converged attempt.
-
-        Only when a converged attempt violates the clearance; then every pair closer than
-        1.5 times its required distance in it gets a row, the NLP is rebuilt, and the caller
-        solves again. Returns whether rows were added.
-        """
-        if self.system.constraints.cable_clearance_m <= 0 and not np.any(self.system.rotor_radii_m):
-            return False
-        new: set = set()
-        for a in attempts:
-            if a.physics is None or "cable_clearance" not in a.verification.failed:
-                continue
-            table = clearances(self.system, pos, R, a.physics.positions_m)
-            new |= close_pairs(table) - self.clearance_pairs
-        if not new or len(self.clearance_pairs) >= max_pairs:
-            return False
-        self.clearance_pairs |= new
-        self.nlp = self._build()
-        return True
 
     def _pick(self, attempts, pos, R, par, prev, t0) -> FormationResult:
         good = [a for a in attempts if a.good]

@@ -1,0 +1,106 @@
+"""Which safe-distance and clearance rows the NLP carries: covering the starts, growing the active set.
+
+A mixin of :class:`~formation_opt.formation._solver.FormationSolver` (it rebuilds the solver's
+``nlp`` when rows are added); kept apart so that each file stays short.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._clearance import clearances, close_pairs
+from ._pairs import GROW_FACTOR, close_left_out
+from ._spread import SPREAD_PAIR_FACTOR
+
+
+class RowsMixin:
+    """Active-set row management for :class:`FormationSolver`."""
+
+    # ------------------------------------------------------------------ active safe pairs
+    def _cover_starts(self, x0s) -> None:
+        """Large teams: give every pair close in any start a row before solving (one rebuild
+        at most), so that IPOPT does not run through a left-out pair on its way."""
+        if self.safe_pairs is None or self.system.n <= self.options.large_team:
+            return
+        new: set = set()
+        for x0 in x0s:
+            new |= close_left_out(self.system, x0[:3 * self.system.n].reshape(-1, 3),
+                                  self.safe_pairs | new, self.reach_pairs, SPREAD_PAIR_FACTOR)
+        if new:
+            self.safe_pairs |= new
+            self.nlp = self._build()
+
+    def _complete_safe_pairs(self, attempts, par, pos, R, max_rounds: int = 20) -> None:
+        """Grow the active set until no converged attempt violates a left-out pair.
+
+        An attempt whose solution breaks a safe distance that has no row gets the rows of every
+        left-out pair that came close in it (the NLP is rebuilt once per new set) and is solved
+        again, a large team's from its own start (as if the rows had been there from the
+        beginning: at the generated n = 100 ring this needed one rebuild less and landed
+        lower, docs/performance.md), a small team's from where it stopped; the others are
+        kept as they are.
+        """
+        if self.safe_pairs is None:
+            return
+        large = self.system.n > self.options.large_team
+        check_clearance = (self.system.constraints.cable_clearance_m > 0
+                           or np.any(self.system.rotor_radii_m))
+        for rnd in range(max_rounds + 1):
+            redo, new, new_clr = [], set(), set()
+            for k, a in enumerate(attempts):
+                if a.physics is None:
+                    continue
+                add, add_clr = set(), set()
+                if "safe_distance" in a.verification.failed:
+                    # large teams: a wider margin, so that fewer rounds (rebuilds) are needed
+                    add = close_left_out(self.system, a.physics.positions_m, self.safe_pairs,
+                                         self.reach_pairs, 1.6 if large else GROW_FACTOR)
+                if check_clearance and "cable_clearance" in a.verification.failed:
+                    # large teams: cable pairs that came close are added here too, and only the
+                    # offending candidate is solved again (not the whole multistart)
+                    add_clr = close_pairs(clearances(self.system, pos, R, a.physics.positions_m)
+                                          ) - self.clearance_pairs
+                if add or add_clr:
+                    redo.append(k)
+                    new |= add
+                    new_clr |= add_clr
+            if not new and not new_clr:
+                return
+            if rnd == max_rounds or self._out_of_time():
+                why = (f"time limit ({self.options.time_limit_s:g} s) reached"
+                       if rnd < max_rounds else f"max_growth_rounds={max_rounds} reached")
+                self._limits.append(f"{why} while {len(redo)} of {len(attempts)} candidates "
+                                    f"still broke a safe distance or cable clearance without an "
+                                    f"NLP row")
+                return
+            self.safe_pairs |= new
+            self.clearance_pairs |= new_clr
+            self.nlp = self._build()
+            if self._progress is not None and self._progress.total is not None:
+                self._progress.total += len(redo)      # the re-solves of this growth round
+            for k in redo:
+                a = attempts[k]
+                x0 = a.x0 if large and a.x0 is not None else a.x
+                attempts[k] = self._run("cold", x0, par, origin=a.origin)
+
+    # ------------------------------------------------------------------ cable clearance
+    def _add_clearance_rows(self, attempts, pos, R, max_pairs: int = 400) -> bool:
+        """Add the NLP rows of cable pairs that came close in a converged attempt.
+
+        Only when a converged attempt violates the clearance; then every pair closer than
+        1.5 times its required distance in it gets a row, the NLP is rebuilt, and the caller
+        solves again. Returns whether rows were added.
+        """
+        if self.system.constraints.cable_clearance_m <= 0 and not np.any(self.system.rotor_radii_m):
+            return False
+        new: set = set()
+        for a in attempts:
+            if a.physics is None or "cable_clearance" not in a.verification.failed:
+                continue
+            table = clearances(self.system, pos, R, a.physics.positions_m)
+            new |= close_pairs(table) - self.clearance_pairs
+        if not new or len(self.clearance_pairs) >= max_pairs:
+            return False
+        self.clearance_pairs |= new
+        self.nlp = self._build()
+        return True
