@@ -204,18 +204,13 @@ def test_linearisation_against_mujoco_simulation():
     from formation_opt.analysis import whole_system_stability
     from formation_opt.formation import solve_mission
     from formation_opt.model import load_system, matrix_to_quat
-    from formation_opt.simulation import References, SimOptions, simulate
+    from formation_opt.simulation import SimOptions, simulate, static_hold
 
     sysm = load_system(ROOT / "data" / "rigid_plate_4.yaml")
     fr = solve_mission(sysm).formations[0]
     s = whole_system_stability(sysm, formations=[fr], margins=False)[0].rightmost
-    n = sysm.n
-    zero = np.zeros((1, n, 3))
-    q = matrix_to_quat(fr.rotation)
-    refs = References(tuple(sysm.names), np.array([0.0]), fr.references_m[None].copy(), zero,
-                      zero.copy(), np.array([0.0]), fr.position_m[None].copy(), q[None].copy(),
-                      fr.positions_m, fr.positions_m, fr.position_m, fr.position_m, q, q,
-                      fr.thrusts_n, fr.tensions_n)
+    refs = static_hold(sysm, fr.references_m, fr.positions_m, fr.position_m,
+                       matrix_to_quat(fr.rotation), fr.thrusts_n, fr.tensions_n)
     run = simulate(sysm, refs, SimOptions(hold_s=14.0),
                    initial_payload_m=fr.position_m + np.array([0.02, 0.0, 0.0]))
     assert run.completed

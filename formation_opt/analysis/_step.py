@@ -91,6 +91,21 @@ def step_metrics(t_s, response, band: float = SETTLE_BAND) -> tuple:
     return rise, settle, float(max(0.0, y.max() - 1.0) * 100.0)
 
 
+def formation_for_gains(system, controller, formation):
+    """The first waypoint's formation flown with ``controller``.
+
+    ``formation`` (of the file's gains) when ``controller`` is the file's; otherwise re-solved,
+    as the references (eq. 8.2 offsets) follow the gains. None when that solve fails.
+    """
+    if controller is system.controller:
+        return formation
+    from formation_opt.formation import solve_mission
+
+    sysm = replace(system, controller=controller)
+    fr = solve_mission(replace(sysm, waypoints=sysm.waypoints[:1])).formations[0]
+    return fr if fr.success else None
+
+
 def simulated_step(system, controller, formation, step_m: float = 0.05, axis: int = 0,
                    settle_s: float = 1.0, hold_s: float = 8.0) -> StepResponse | None:
     """Step of the payload reference in the MuJoCo closed loop with ``controller``.
@@ -117,12 +132,9 @@ def simulated_step(system, controller, formation, step_m: float = 0.05, axis: in
     except ImportError:
         return None
     sysm = replace(system, controller=controller)
-    fr = formation
-    if controller is not system.controller:
-        from formation_opt.formation import solve_mission
-        fr = solve_mission(replace(sysm, waypoints=sysm.waypoints[:1])).formations[0]
-        if not fr.success:
-            return None
+    fr = formation_for_gains(system, controller, formation)
+    if fr is None:
+        return None
     n = sysm.n
     e = np.zeros(3)
     e[axis] = step_m

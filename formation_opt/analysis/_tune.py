@@ -26,8 +26,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from formation_opt.core import InputError
+from formation_opt.core import InputError, Status
 from formation_opt.model import System
+
+from ._step import formation_for_gains, simulated_step
 
 #: which of the 8 factors (kp x, y, z; kd x, y, z; kp_ij; kd_ij) each ``family`` searches
 FAMILIES = {"all": tuple(range(8)), "stabilising": tuple(range(6)), "coupling": (6, 7)}
@@ -38,7 +40,7 @@ class TuneResult:
     """Outcome of :func:`tune` (fixed fields, scipy style)."""
 
     success: bool
-    status: str
+    status: Status
     message: str
     factors: np.ndarray
     seed: dict
@@ -202,14 +204,16 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
                 "delay": T.tolist() if len(set(T.tolist())) > 1 else float(T[0])}
         if not np.allclose(c.graph + np.eye(system.n), 1.0):
             ctrl["graph"] = c.graph.tolist()
-        res = TuneResult(ok, "optimal" if ok else "not_converged", msg, f_best, seed_ev, best_ev,
+        res = TuneResult(ok, Status.OPTIMAL if ok else Status.NOT_CONVERGED, msg, f_best, seed_ev, best_ev,
                          ctrl, len(hist), 0.0, [(h[0].tolist(), h[1]) for h in hist], family=family)
         if simulate_push:  # independent check in the nonlinear simulator (first waypoint)
             res.simulated_decay_seed = simulated_push_decay(system, c0, formations[0])
-            res.simulated_decay_tuned = simulated_push_decay(system, c, formations[0])
-            from ._step import simulated_step
             res.step_seed = simulated_step(system, c0, formations[0], step_m=step_m)
-            res.step_tuned = simulated_step(system, c, formations[0], step_m=step_m)
+            f_tuned = formation_for_gains(system, c, formations[0])  # one solve for both runs
+            if f_tuned is not None:
+                sys_tuned = replace(system, controller=c)
+                res.simulated_decay_tuned = simulated_push_decay(sys_tuned, c, f_tuned)
+                res.step_tuned = simulated_step(sys_tuned, c, f_tuned, step_m=step_m)
         res.seconds = time.perf_counter() - t0
         return res
 
@@ -249,23 +253,15 @@ def simulated_push_decay(system: System, controller, formation, push_m: float = 
     """
     try:
         from formation_opt.model import matrix_to_quat
-        from formation_opt.simulation import References, SimOptions, simulate
+        from formation_opt.simulation import SimOptions, simulate, static_hold
     except ImportError:
         return None
     sysm = replace(system, controller=controller)
-    fr = formation
-    if controller is not system.controller:  # the references (eq. 8.2 offsets) follow the gains
-        from formation_opt.formation import solve_mission
-        fr = solve_mission(replace(sysm, waypoints=sysm.waypoints[:1])).formations[0]
-        if not fr.success:
-            return None
-    n = sysm.n
-    zero = np.zeros((1, n, 3))
-    q = matrix_to_quat(fr.rotation)
-    refs = References(tuple(sysm.names), np.array([0.0]), fr.references_m[None].copy(), zero,
-                      zero.copy(), np.array([0.0]), fr.position_m[None].copy(), q[None].copy(),
-                      fr.positions_m, fr.positions_m, fr.position_m, fr.position_m, q, q,
-                      fr.thrusts_n, fr.tensions_n)
+    fr = formation_for_gains(system, controller, formation)  # references follow the gains
+    if fr is None:
+        return None
+    refs = static_hold(sysm, fr.references_m, fr.positions_m, fr.position_m,
+                       matrix_to_quat(fr.rotation), fr.thrusts_n, fr.tensions_n)
     try:
         run = simulate(sysm, refs, SimOptions(hold_s=hold_s),
                        initial_payload_m=fr.position_m + np.array([push_m, 0.0, 0.0]))

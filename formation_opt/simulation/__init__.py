@@ -13,9 +13,9 @@ from ._cli import simulate_outdir
 from ._engine import SimOptions, SimRun, simulate
 from ._mjcf import build_mjcf
 from ._output import write_sim_outputs
-from ._references import References, hold_references, load_references
+from ._references import References, hold_references, load_references, static_hold
 from ._report import SimReport, evaluate
 
-__all__ = ["SimOptions", "SimRun", "simulate", "References", "hold_references",
+__all__ = ["SimOptions", "SimRun", "simulate", "References", "hold_references", "static_hold",
            "load_references", "SimReport", "evaluate", "write_sim_outputs", "simulate_outdir",
            "build_mjcf"]

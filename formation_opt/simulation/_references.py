@@ -302,12 +302,32 @@ def hold_references(system: System, outdir: str | Path, waypoint: int) -> Refere
         raise InputError(f"no waypoint {waypoint} in formations.csv (waypoints: "
                          f"{', '.join(str(k) for k in sorted(forms))})", key="--waypoint")
     f = forms[waypoint]
-    n = system.n
-    zero = np.zeros((1, n, 3))
+    return static_hold(system, f["refs"], f["drones"], f["payload"], f["quat"], f["thrust"],
+                       f["tension"], source=f"{outdir / 'formations.csv'} (waypoint {waypoint})")
+
+
+def static_hold(system: System, references_m, drones_m, payload_m, payload_quat, thrust_n,
+                tension_n, source: str = "<references>") -> References:
+    """References that hold one formation, starting in it.
+
+    Parameters
+    ----------
+    references_m, drones_m : (n, 3) arrays
+        The commanded references and the drones' rest positions.
+    payload_m : (3,) array; payload_quat : (4,) array (scalar last)
+        The payload's rest pose.
+    thrust_n : (n, 3) array; tension_n : (n,) array
+        The drones' thrust vectors and cable tensions at rest.
+    """
+    zero = np.zeros((1, system.n, 3))
+    payload_m = np.asarray(payload_m, float)
+    payload_quat = np.asarray(payload_quat, float)
     return References(
-        names=tuple(system.names), t_s=np.array([0.0]), position_m=f["refs"][None].copy(),
+        names=tuple(system.names), t_s=np.array([0.0]),
+        position_m=np.asarray(references_m, float)[None].copy(),
         velocity_mps=zero, accel_mps2=zero.copy(), payload_t_s=np.array([0.0]),
-        payload_position_m=f["payload"][None].copy(), payload_quat=f["quat"][None].copy(),
-        start_drones_m=f["drones"], final_drones_m=f["drones"], start_payload_m=f["payload"],
-        final_payload_m=f["payload"], start_payload_quat=f["quat"], final_payload_quat=f["quat"],
-        start_thrust_n=f["thrust"], final_tension_n=f["tension"], source=f"{outdir / 'formations.csv'} (waypoint {waypoint})")
+        payload_position_m=payload_m[None].copy(), payload_quat=payload_quat[None].copy(),
+        start_drones_m=drones_m, final_drones_m=drones_m, start_payload_m=payload_m,
+        final_payload_m=payload_m, start_payload_quat=payload_quat,
+        final_payload_quat=payload_quat, start_thrust_n=thrust_n, final_tension_n=tension_n,
+        source=source)
