@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from formation_opt.core import atomic_write_set, check_output_file, json_clean
+from formation_opt.core import atomic_write_set, json_clean
 from formation_opt.model import CALIBRATE_DRONE_KEYS, system_from_dict
 
 from ._calibrate import FRAME_TEXT, CalibrationResult
@@ -157,12 +156,6 @@ def report_dict(result: CalibrationResult) -> dict:
         "warnings": list(result.warnings),
     }
     return json_clean(out)
-
-
-def check_output_path(path: str | os.PathLike, key: str) -> Path:
-    """Refuse an output path that cannot be written (the shared
-    :func:`formation_opt.core.check_output_file`)."""
-    return check_output_file(path, key)
 
 
 def write_outputs(result: CalibrationResult, output: str | Path, report: str | Path | None,

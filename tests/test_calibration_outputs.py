@@ -4,13 +4,13 @@ output set written all-or-nothing, -o and --report distinct, every number finite
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
 import yaml
 
 import calibration._cli as ccli
-import calibration._output as cout
 import cli
 from calibration import calibrate, log_from_frame, log_to_frame, simulate_log
 from conftest import DATA
@@ -85,13 +85,13 @@ def test_simulate_log_unwritable_exit_2(tmp_path, capsys, no_compute):
 def test_second_file_failing_leaves_first_unchanged(tmp_path, good_log, capsys, monkeypatch):
     ok, rep = tmp_path / "ok.yaml", tmp_path / "r.json"
     ok.write_text("old payload\n")
-    real = cout.os.replace
+    real = os.replace  # the replace atomic_write_set renames with
 
     def replace(src, dst):
         if str(dst) == str(rep):
             raise OSError(28, "No space left on device")
         return real(src, dst)
-    monkeypatch.setattr(cout.os, "replace", replace)
+    monkeypatch.setattr(os, "replace", replace)
     assert _calib(good_log, tmp_path, "-o", str(ok), "--report", str(rep), "--quiet") == 2
     _one_line_error(capsys, "--report", str(rep), "No space left")
     assert ok.read_text() == "old payload\n"              # restored from its backup

@@ -45,16 +45,6 @@ class Motion:
         return not (np.any(self.payload_accel_mps2) or np.any(self.payload_moment_nm)
                     or np.any(self.drone_accels_mps2))
 
-    def with_drone_accels(self, drone_accels_mps2) -> Motion:
-        return Motion(self.payload_accel_mps2, self.payload_moment_nm,
-                      np.asarray(drone_accels_mps2, float).reshape(-1, 3))
-
-    def verify_kwargs(self) -> dict:
-        """Keyword arguments of :func:`~formation_opt.formation.verify_formation`."""
-        return {"payload_accel_mps2": self.payload_accel_mps2,
-                "payload_moment_nm": self.payload_moment_nm,
-                "drone_accels_mps2": self.drone_accels_mps2}
-
 
 def inertia_matrix(value, key: str = "payload.inertia", source: str | None = None) -> np.ndarray:
     """A payload inertia (kg m^2, about the centre of mass, payload frame) as an SPD 3x3.

@@ -55,14 +55,6 @@ def formations_columns(system: System, mission: MissionResult,
             for name, col in zip(FORMATION_COLUMNS, cols)}
 
 
-def formations_frame(system: System, mission: MissionResult, flown_times_s=None):
-    """:func:`formations_columns` as a ``pandas.DataFrame`` (what formations.csv reads back as)."""
-    import pandas as pd
-
-    return pd.DataFrame(formations_columns(system, mission, flown_times_s),
-                        columns=FORMATION_COLUMNS)
-
-
 def summary_dict(system: System, mission: MissionResult, extra: dict | None = None) -> dict:
     """The content of summary.json."""
     wps = []

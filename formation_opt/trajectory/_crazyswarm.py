@@ -39,27 +39,9 @@ def safe_name(name: str) -> str:
     return s or "drone"
 
 
-def to_frame(poly: PPoly):
-    """The rows of one drone's file.
-
-    Parameters
-    ----------
-    poly : scipy.interpolate.PPoly
-        Coefficients of shape (K, P, 4), K <= 8 (degree <= 7), axes (x, y, z, yaw), time in
-        seconds.
-
-    Returns
-    -------
-    pandas.DataFrame
-        Columns :data:`HEADER`, one row per piece.
-    """
-    import pandas as pd
-
-    return pd.DataFrame(_table(poly), columns=HEADER)
-
-
 def _table(poly: PPoly) -> np.ndarray:
-    """The numbers of :func:`to_frame`, shape (P, 1 + 4 * 8)."""
+    """One drone's file as numbers, shape (P, 1 + 4 * 8): duration, then x, y, z, yaw
+    coefficients in ascending powers, one row per piece (columns :data:`HEADER`)."""
     K, P, D = poly.c.shape if poly.c.ndim == 3 else (0, 0, 0)
     if D != 4 or K > DEGREE + 1:
         raise ValueError(f"expected 4 axes of degree <= 7, got coefficients of shape {poly.c.shape}")

@@ -111,19 +111,6 @@ def check_dynamic_inputs(system: System, inertia=None, feedforward: str | None =
     check_inertia(system, settings, [w.rotation for w in system.waypoints])
 
 
-def tau_of_s(shape: str, s) -> np.ndarray:
-    """Inverse of the (monotone) timing law on [0, 1], vectorised bisection."""
-    s = np.asarray(s, float)
-    lo, hi = np.zeros_like(s), np.ones_like(s)
-    for _ in range(55):
-        mid = 0.5 * (lo + hi)
-        below = law_derivatives(shape, mid)[0] < s
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    out = 0.5 * (lo + hi)
-    out[s <= 0.0], out[s >= 1.0] = 0.0, 1.0
-    return out
-
-
 def payload_motion(system: System, pose: PosePath, law: np.ndarray, T: float,
                    inertia) -> tuple[np.ndarray, np.ndarray]:
     """Payload acceleration (world) and inertial moment ``M_b`` (payload frame), each (N, 3).
