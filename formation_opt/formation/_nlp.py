@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ._pairrows import safe_distance_block
 from ._problem import FormationProblem, SolverOptions
 
 _EPS_THRUST = 1e-12  # keeps ||mu||^1.5 twice differentiable at mu = 0 (never reached in hover)
@@ -53,14 +54,74 @@ class CompiledNLP:
 
 def build_nlp(problem: FormationProblem, options: SolverOptions,
               clearance_pairs: frozenset = frozenset(),
-              safe_pairs: frozenset | None = None) -> CompiledNLP:
+              safe_pairs: frozenset | None = None, cache: dict | None = None) -> CompiledNLP:
     """Build the CasADi/IPOPT solvers (a cold and a warm-start variant) for ``problem``.
 
     ``clearance_pairs`` holds ``("cable_drone", i, j)`` / ``("cable_cable", i, j)`` entries
     whose cable clearance becomes a constraint (only pairs that came close, see _clearance).
     ``safe_pairs`` holds the drone pairs ``(i, j)``, ``i < j``, that get a safe-distance row
     (the active set, see ``FormationSolver``); None: every pair with a positive safe distance.
+    With an active set the safe-distance rows' derivatives are written out (``_pairrows``) and
+    the other rows' derivatives are kept in ``cache`` (a dict owned by the caller, one entry per
+    clearance set), so that a rebuild after the active set grew is cheap.
     """
+    analytic = safe_pairs is not None
+    key = frozenset(clearance_pairs)
+    gr = cache.get(key) if cache is not None else None
+    if gr is None:
+        gr = _graph(problem, key, analytic)
+        if cache is not None:
+            cache[key] = gr
+    s = problem.system
+    n = s.n
+    cons = s.constraints
+    x, par, cost = gr["x"], gr["p"], gr["f"]
+    g_rows: list[ca.SX] = []
+    lbg: list[float] = []
+    ubg: list[float] = []
+    groups: list[ConstraintGroup] = []
+
+    def add(name: str, rows, kind: str, drones: list[tuple[int, ...]], scale) -> None:
+        start = sum(int(g.shape[0]) for g in g_rows)
+        g_rows.append(rows if isinstance(rows, ca.SX) else ca.vertcat(*rows))
+        k = int(g_rows[-1].shape[0])
+        lo, hi = {"eq": (0.0, 0.0), "le": (-np.inf, 0.0), "ge": (0.0, np.inf)}[kind]
+        lbg.extend([lo] * k)
+        ubg.extend([hi] * k)
+        groups.append(ConstraintGroup(name, slice(start, start + k), tuple(drones), kind,
+                                      np.broadcast_to(np.asarray(scale, float), (k,)).copy()))
+
+    for spec in gr["pre"]:
+        add(*spec)
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if cons.safe_distance_m[i, j] > 0
+             and (safe_pairs is None or (i, j) in safe_pairs)]
+    d = cons.safe_distance_m
+    block = None
+    if pairs and analytic:
+        block = safe_distance_block(x, n, pairs, np.array([d[i, j] for i, j in pairs]))
+        add("safe_distance", block[0], "ge", pairs, 0.5)
+    elif pairs:
+        q = gr["q"]
+        add("safe_distance",
+            [(ca.dot(q[i] - q[j], q[i] - q[j]) - d[i, j] ** 2) / d[i, j] for i, j in pairs],
+            "ge", pairs, 0.5)
+    for spec in gr["post"]:
+        add(*spec)
+    g = ca.vertcat(*g_rows)
+    derivs = {}
+    if analytic:
+        jac = ca.vertcat(gr["jac_pre"], *([block[1]] if block else []), gr["jac_post"])
+        lam = ca.vertcat(gr["lam_pre"], *([block[2]] if block else []), gr["lam_post"])
+        hess = gr["hess"] + block[3] if block else gr["hess"]
+        derivs = {"grad_f": gr["grad_f"],
+                  "jac_g": ca.Function("nlp_jac_g", [x, par], [g, jac]),
+                  "hess_lag": ca.Function("nlp_hess_l", [x, par, gr["lam_f"], lam], [hess])}
+    return _compile(problem, options, x, par, cost, g, lbg, ubg, groups, derivs)
+
+
+def _graph(problem: FormationProblem, clearance_pairs: frozenset, derivatives: bool) -> dict:
+    """Variables, cost and every row but the safe distances (``pre``: before them, ``post``:
+    after them), with their derivatives when ``derivatives`` (see :func:`build_nlp`)."""
     s = problem.system
     n = s.n
     g0 = s.gravity
@@ -91,20 +152,12 @@ def build_nlp(problem: FormationProblem, options: SolverOptions,
         mu_list.append(m[i] * (g0 * ez + acc[i]) + f_i)
     cost = sum(xi[i] * (ca.dot(mu_list[i], mu_list[i]) + _EPS_THRUST) ** 0.75 for i in range(n))
 
-    g_rows: list[ca.SX] = []
-    lbg: list[float] = []
-    ubg: list[float] = []
-    groups: list[ConstraintGroup] = []
+    pre: list = []
+    post: list = []
+    specs = pre
 
     def add(name: str, rows: list, kind: str, drones: list[tuple[int, ...]], scale) -> None:
-        start = sum(int(gr.shape[0]) for gr in g_rows)
-        g_rows.append(ca.vertcat(*rows))
-        k = len(rows)
-        lo, hi = {"eq": (0.0, 0.0), "le": (-np.inf, 0.0), "ge": (0.0, np.inf)}[kind]
-        lbg.extend([lo] * k)
-        ubg.extend([hi] * k)
-        groups.append(ConstraintGroup(name, slice(start, start + k), tuple(drones), kind,
-                                      np.broadcast_to(np.asarray(scale, float), (k,)).copy()))
+        specs.append((name, ca.vertcat(*rows), kind, drones, scale))
 
     # taut cables, scaled to be dimensionless: ||c_i||^2 / l_i^2 - 1 = 0  (violation * l_i/2 ~ m)
     add("cable_length", [ca.dot(c_list[i], c_list[i]) / L[i] ** 2 - 1.0 for i in range(n)],
@@ -121,13 +174,7 @@ def build_nlp(problem: FormationProblem, options: SolverOptions,
             [tuple(range(n))] * B.shape[0], 1.0)
     add("thrust_limit", [(ca.dot(mu_list[i], mu_list[i]) - fsat[i] ** 2) / fsat[i] for i in range(n)],
         "le", [(i,) for i in range(n)], 0.5)
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if cons.safe_distance_m[i, j] > 0
-             and (safe_pairs is None or (i, j) in safe_pairs)]
-    if pairs:
-        d = cons.safe_distance_m
-        add("safe_distance",
-            [(ca.dot(q[i] - q[j], q[i] - q[j]) - d[i, j] ** 2) / d[i, j] for i, j in pairs],
-            "ge", pairs, 0.5)
+    specs = post
     # ---- cable clearance (issue 11): only the pairs that came close, scaled like safe_distance
     if clearance_pairs:
         from ._clearance import casadi_point_segment_sq, casadi_segment_segment_sq
@@ -150,7 +197,25 @@ def build_nlp(problem: FormationProblem, options: SolverOptions,
         add("equal_altitude", [q[i][2] - q[0][2] for i in range(1, n)], "eq",
             [(0, i) for i in range(1, n)], 1.0)
 
-    g = ca.vertcat(*g_rows)
+    out = {"x": x, "p": par, "f": cost, "q": q, "pre": pre, "post": post}
+    if derivatives:
+        g_pre = ca.vertcat(*[sp[1] for sp in pre])
+        g_post = ca.vertcat(*[sp[1] for sp in post]) if post else ca.SX(0, 1)
+        lam_f = ca.SX.sym("lam_f")
+        lam_pre = ca.SX.sym("lam_pre", g_pre.shape[0])
+        lam_post = ca.SX.sym("lam_post", g_post.shape[0])
+        lag = lam_f * cost + ca.dot(lam_pre, g_pre) + (ca.dot(lam_post, g_post) if post else 0)
+        out.update(jac_pre=ca.jacobian(g_pre, x), jac_post=ca.jacobian(g_post, x),
+                   lam_f=lam_f, lam_pre=lam_pre, lam_post=lam_post,
+                   hess=ca.triu(ca.hessian(lag, x)[0]),
+                   grad_f=ca.Function("nlp_grad_f", [x, par], [cost, ca.gradient(cost, x)]))
+    return out
+
+
+def _compile(problem, options, x, par, cost, g, lbg, ubg, groups, derivs) -> CompiledNLP:
+    s = problem.system
+    n = s.n
+    cons = s.constraints
     lbx = np.full(4 * n, -np.inf)
     ubx = np.full(4 * n, np.inf)
     lbx[3 * n:] = cons.min_tension_n
@@ -172,6 +237,7 @@ def build_nlp(problem: FormationProblem, options: SolverOptions,
     if options.time_limit_s is not None:
         base["ipopt.max_wall_time"] = float(options.time_limit_s)
     base.update({f"ipopt.{k}": v for k, v in options.ipopt.items()})
+    base.update(derivs)
     warm_opts = dict(base)
     warm_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,

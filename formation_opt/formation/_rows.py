@@ -13,6 +13,19 @@ from ._pairs import GROW_FACTOR, close_left_out
 from ._spread import SPREAD_PAIR_FACTOR
 
 
+def carry_multipliers(old_nlp, new_nlp, lam_g: np.ndarray) -> np.ndarray:
+    """``lam_g`` of ``old_nlp``'s rows placed on the same rows (group name and drones) of
+    ``new_nlp``; rows new in ``new_nlp`` get 0. Shape ``(new_nlp.lbg.size,)``."""
+    where = {(g.name, d): g.rows.start + k for g in old_nlp.groups for k, d in enumerate(g.drones)}
+    out = np.zeros(new_nlp.lbg.size)
+    for g in new_nlp.groups:
+        for k, d in enumerate(g.drones):
+            j = where.get((g.name, d))
+            if j is not None:
+                out[g.rows.start + k] = lam_g[j]
+    return out
+
+
 class RowsMixin:
     """Active-set row management for :class:`FormationSolver`."""
 
@@ -35,10 +48,10 @@ class RowsMixin:
 
         An attempt whose solution breaks a safe distance that has no row gets the rows of every
         left-out pair that came close in it (the NLP is rebuilt once per new set) and is solved
-        again, a large team's from its own start (as if the rows had been there from the
-        beginning: at the generated n = 100 ring this needed one rebuild less and landed
-        lower, docs/performance.md), a small team's from where it stopped; the others are
-        kept as they are.
+        again from where it stopped: a large team's warm, with its multipliers carried over
+        (the new rows' are zero; at the generated n = 100 ring 18 IPOPT iterations instead of
+        about 80 from its own start, and lower; docs/performance.md), and from its own start
+        if that fails; a small team's cold. The others are kept as they are.
         """
         if self.safe_pairs is None:
             return
@@ -75,13 +88,20 @@ class RowsMixin:
                 return
             self.safe_pairs |= new
             self.clearance_pairs |= new_clr
-            self.nlp = self._build()
+            old_nlp, self.nlp = self.nlp, self._build()
             if self._progress is not None and self._progress.total is not None:
                 self._progress.total += len(redo)      # the re-solves of this growth round
             for k in redo:
                 a = attempts[k]
-                x0 = a.x0 if large and a.x0 is not None else a.x
-                attempts[k] = self._run("cold", x0, par, origin=a.origin)
+                if not large:
+                    attempts[k] = self._run("cold", a.x, par, origin=a.origin)
+                    continue
+                b = self._run("warm", a.x, par, carry_multipliers(old_nlp, self.nlp, a.lam_g),
+                              a.lam_x, origin=a.origin)
+                if not b.status.success and a.x0 is not None:
+                    b = self._run("cold", a.x0, par, origin=a.origin)
+                b.x0 = a.x0 if a.x0 is not None else b.x0
+                attempts[k] = b
 
     # ------------------------------------------------------------------ cable clearance
     def _add_clearance_rows(self, attempts, pos, R, max_pairs: int = 400) -> bool:

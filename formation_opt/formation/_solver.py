@@ -93,6 +93,7 @@ class FormationSolver(StartsMixin, RowsMixin):
                                                       self.safe_pairs, self.reach_pairs,
                                                       SPREAD_PAIR_FACTOR)
         self._nlps: dict = {}
+        self._graphs: dict = {}   # the rows other than safe distances, with derivatives (_nlp)
         self.nlp: CompiledNLP = self._build()
         self._relaxed = None   # the solver at scaled safe distances (options.continuation)
         if self.options.continuation is not None and system.n > self.options.large_team:
@@ -118,7 +119,8 @@ class FormationSolver(StartsMixin, RowsMixin):
         key = (frozenset(self.clearance_pairs),
                None if self.safe_pairs is None else frozenset(self.safe_pairs))
         if key not in self._nlps:
-            self._nlps[key] = build_nlp(self.problem, self.options, key[0], key[1])
+            self._nlps[key] = build_nlp(self.problem, self.options, key[0], key[1],
+                                        cache=self._graphs)
         return self._nlps[key]
 
     def set_safe_pairs(self, pairs) -> None:

@@ -29,6 +29,7 @@ from ..model import System, attachment_points
 
 SPREAD_MARGIN = 1.05
 SPREAD_PAIR_FACTOR = 2.0  # pairs closer than this times d_ij in a spread start get a row
+_DEBUG = False
 _RHO = (10.0, 100.0, 1e3, 1e4)
 
 
@@ -150,3 +151,137 @@ def outward_slopes(system: System, position_m, rotation, tan_tilt: float = 0.3) 
     n = system.n
     az = np.where(r > 1e-6, np.arctan2(h[:, 1], h[:, 0]), np.arange(n) * 2 * np.pi / n)
     return tan_tilt * np.column_stack([np.cos(az), np.sin(az)])
+
+
+def _skew_rows(a: np.ndarray) -> np.ndarray:
+    """``skew(a_i)`` for each row of ``a`` (n, 3): shape (n, 3, 3), ``skew(a) f = a x f``."""
+    z = np.zeros(len(a))
+    return np.stack([np.stack([z, -a[:, 2], a[:, 1]], 1), np.stack([a[:, 2], z, -a[:, 0]], 1),
+                     np.stack([-a[:, 1], a[:, 0], z], 1)], 1)
+
+
+def power_start(system: System, position_m, rotation, x0, moment_basis, *,
+                pair_factor: float = 2.0, margin: float = 1.0, outer: int = 8,
+                maxiter: int = 300) -> tuple[np.ndarray, int]:
+    """Refine a start ``x0 = [q (3n), T (n)]`` towards a minimum-power formation.
+
+    An augmented Lagrangian (PHR) over the horizontal cable slopes ``h_i`` and the vertical
+    cable force shares ``w_i = w0 exp(v_i)`` (so each drone's share of the weight varies): the
+    cable force is ``f_i = w_i (h_i, 1)``, the thrust ``mu_i = m_i g e_z + f_i`` and the cost
+    the true ``sum xi_i |mu_i|^1.5``; equalities the force balance and the reachable moment
+    rows (``moment_basis``, body frame); inequalities the safe distances of every pair closer
+    than ``pair_factor d_ij`` (the set is re-drawn from all pairs at each outer iteration).
+
+    Returns
+    -------
+    x : ndarray, shape (4 n,)
+    n_evals : int
+        Function evaluations used.
+    """
+    s = system
+    n = s.n
+    pos = np.asarray(position_m, float)
+    R = np.asarray(rotation, float)
+    p = attachment_points(s, pos, R)
+    L = s.cable_lengths_m
+    g = s.gravity
+    mg = s.masses_kg * g
+    xi = s.power_coeffs
+    Mg = s.payload.mass_kg * g
+    w0 = max(Mg / n, 1e-3)
+    c0 = float(np.mean(xi * (mg + w0) ** 1.5))          # one drone's vertical power
+    B = np.asarray(moment_basis, float)
+    # c = sum_i A_i f_i - b:  force balance (3 rows), body-frame moment B R^T (a_i x f_i)
+    A = np.concatenate([np.broadcast_to(np.eye(3), (n, 3, 3)),
+                        np.einsum("kj,jl,nlm->nkm", B, R.T, _skew_rows(p - pos))], axis=1)
+    b = np.zeros(A.shape[1])
+    b[2] = Mg
+    iu_all, ju_all = np.triu_indices(n, 1)
+    dall = s.constraints.safe_distance_m[iu_all, ju_all]
+    keep = dall > 0
+    iu_all, ju_all, dall = iu_all[keep], ju_all[keep], dall[keep] * margin
+
+    x0 = np.asarray(x0, float)
+    c = x0[:3 * n].reshape(n, 3) - p
+    h = c[:, :2] / np.maximum(c[:, 2:3], 1e-3)
+    T0 = x0[3 * n:]
+    w = np.maximum(T0 * np.maximum(c[:, 2], 1e-3) / L, 1e-3 * w0)
+    z = np.concatenate([h.ravel(), np.log(w / w0)])
+    lam = np.zeros(A.shape[1])
+    rho = 10.0
+    nu_of: dict = {}
+    evals = 0
+
+    def geometry(h):
+        sc = 1.0 / np.sqrt(1.0 + np.sum(h * h, axis=1))
+        u = np.column_stack([h * sc[:, None], sc])
+        return sc, u, p + L[:, None] * u
+
+    def select(q):
+        dq = q[iu_all] - q[ju_all]
+        dist = np.sqrt(np.einsum("ij,ij->i", dq, dq))
+        k = np.nonzero(dist < pair_factor * dall)[0]
+        return k
+
+    def fg_for(k, nu, rho, lam):
+        iu, ju, D = iu_all[k], ju_all[k], dall[k]
+
+        def fg(zz):
+            nonlocal evals
+            evals += 1
+            h = zz[:2 * n].reshape(n, 2)
+            w = w0 * np.exp(zz[2 * n:])
+            sc, u, q = geometry(h)
+            h2 = np.sum(h * h, axis=1)
+            m2 = w * w * h2 + (mg + w) ** 2
+            f = float(np.sum(xi * m2 ** 0.75)) / c0
+            dm = 0.75 * xi * m2 ** -0.25 / c0
+            gh = (dm * 2.0 * w * w)[:, None] * h
+            gw = dm * (2.0 * w * h2 + 2.0 * (mg + w))
+            # equalities
+            fv = np.column_stack([w[:, None] * h, w])
+            cc = np.einsum("nkm,nm->k", A, fv) - b
+            f += float(np.dot(lam, cc) + 0.5 * rho * np.dot(cc, cc))
+            gf = np.einsum("nkm,k->nm", A, lam + rho * cc)
+            gh += w[:, None] * gf[:, :2]
+            gw += np.einsum("nm,nm->n", gf, np.column_stack([h, np.ones(n)]))
+            # safe distances (PHR): (1/2rho) (max(0, nu - rho g)^2 - nu^2), g = dist - D
+            dq = q[iu] - q[ju]
+            dist = np.sqrt(np.einsum("ij,ij->i", dq, dq)) + 1e-12
+            m = np.maximum(nu - rho * (dist - D), 0.0)
+            f += float(np.dot(m, m) - np.dot(nu, nu)) / (2.0 * rho)
+            gp = (-m / dist)[:, None] * dq
+            gq = np.column_stack([np.bincount(iu, gp[:, j], n) - np.bincount(ju, gp[:, j], n)
+                                  for j in range(3)])
+            gu = gq * L[:, None]
+            hg = np.einsum("ij,ij->i", h, gu[:, :2])
+            gh += sc[:, None] * gu[:, :2] - (sc ** 3 * (hg + gu[:, 2]))[:, None] * h
+            return f, np.concatenate([gh.ravel(), gw * w])
+        return fg
+
+    viol_prev = np.inf
+    for _ in range(outer):
+        h = z[:2 * n].reshape(n, 2)
+        k = select(geometry(h)[2])
+        nu = np.array([nu_of.get(int(j), 0.0) for j in k])
+        z = _lbfgs(fg_for(k, nu, rho, lam), z, maxiter, gtol=1e-9, ftol=1e-10)
+        h = z[:2 * n].reshape(n, 2)
+        w = w0 * np.exp(z[2 * n:])
+        q = geometry(h)[2]
+        cc = np.einsum("nkm,nm->k", A, np.column_stack([w[:, None] * h, w])) - b
+        dq = q[iu_all[k]] - q[ju_all[k]]
+        gap = np.sqrt(np.einsum("ij,ij->i", dq, dq)) - dall[k]
+        lam = lam + rho * cc
+        nu = np.maximum(nu - rho * gap, 0.0)
+        nu_of = {int(j): float(v) for j, v in zip(k, nu) if v > 0}
+        viol = max(float(np.max(np.abs(cc))) / Mg, float(np.max(np.maximum(-gap, 0.0), initial=0)))
+        if viol > 0.25 * viol_prev:
+            rho *= 10.0
+        viol_prev = viol
+        if _DEBUG:
+            print("outer", _, "rho", rho, "viol", viol, "evals", evals, "pairs", len(k))
+    h = z[:2 * n].reshape(n, 2)
+    w = w0 * np.exp(z[2 * n:])
+    sc, u, q = geometry(h)
+    T = np.maximum(w / sc, s.constraints.min_tension_n)
+    return np.concatenate([q.ravel(), T]), evals
