@@ -12,6 +12,12 @@ from ._clearance import clearances, close_pairs
 from ._pairs import GROW_FACTOR, close_left_out
 from ._spread import SPREAD_PAIR_FACTOR
 
+# a large team's attempt that broke a left-out pair is re-solved warm (from where it stopped)
+# when every such pair kept at least this fraction of its safe distance, else from its start:
+# warm re-solves through deep overlaps (0.1 d) took 150-500 IPOPT iterations at the n = 100
+# ring, from 0.83 d 18 iterations
+WARM_REGROW_RATIO = 0.5
+
 
 def carry_multipliers(old_nlp, new_nlp, lam_g: np.ndarray) -> np.ndarray:
     """``lam_g`` of ``old_nlp``'s rows placed on the same rows (group name and drones) of
@@ -48,10 +54,12 @@ class RowsMixin:
 
         An attempt whose solution breaks a safe distance that has no row gets the rows of every
         left-out pair that came close in it (the NLP is rebuilt once per new set) and is solved
-        again from where it stopped: a large team's warm, with its multipliers carried over
+        again: a large team's warm from where it stopped, with its multipliers carried over
         (the new rows' are zero; at the generated n = 100 ring 18 IPOPT iterations instead of
-        about 80 from its own start, and lower; docs/performance.md), and from its own start
-        if that fails; a small team's cold. The others are kept as they are.
+        about 80 from its own start, and lower; docs/performance.md) when the broken pairs are
+        still at least ``WARM_REGROW_RATIO`` of their distance apart, else (or if the warm
+        solve fails) from its own start; a small team's cold from where it stopped. The others
+        are kept as they are.
         """
         if self.safe_pairs is None:
             return
@@ -59,7 +67,7 @@ class RowsMixin:
         check_clearance = (self.system.constraints.cable_clearance_m > 0
                            or np.any(self.system.rotor_radii_m))
         for rnd in range(max_rounds + 1):
-            redo, new, new_clr = [], set(), set()
+            redo, new, new_clr, close = [], set(), set(), {}
             for k, a in enumerate(attempts):
                 if a.physics is None:
                     continue
@@ -75,6 +83,7 @@ class RowsMixin:
                                           ) - self.clearance_pairs
                 if add or add_clr:
                     redo.append(k)
+                    close[k] = self._closest_ratio(a.physics.positions_m, add)
                     new |= add
                     new_clr |= add_clr
             if not new and not new_clr:
@@ -96,12 +105,23 @@ class RowsMixin:
                 if not large:
                     attempts[k] = self._run("cold", a.x, par, origin=a.origin)
                     continue
-                b = self._run("warm", a.x, par, carry_multipliers(old_nlp, self.nlp, a.lam_g),
-                              a.lam_x, origin=a.origin)
-                if not b.status.success and a.x0 is not None:
+                b = None
+                if close[k] >= WARM_REGROW_RATIO or a.x0 is None:
+                    b = self._run("warm", a.x, par, carry_multipliers(old_nlp, self.nlp, a.lam_g),
+                                  a.lam_x, origin=a.origin)
+                if (b is None or not b.status.success) and a.x0 is not None:
                     b = self._run("cold", a.x0, par, origin=a.origin)
                 b.x0 = a.x0 if a.x0 is not None else b.x0
                 attempts[k] = b
+
+    def _closest_ratio(self, positions_m, pairs) -> float:
+        """Smallest ``|q_i - q_j| / d_ij`` over ``pairs`` (1 when there are none)."""
+        if not pairs:
+            return 1.0
+        i, j = np.array(sorted(pairs), dtype=int).T
+        q = np.asarray(positions_m, float)
+        d = self.system.constraints.safe_distance_m[i, j]
+        return float(np.min(np.linalg.norm(q[i] - q[j], axis=1) / d))
 
     # ------------------------------------------------------------------ cable clearance
     def _add_clearance_rows(self, attempts, pos, R, max_pairs: int = 400) -> bool:
