@@ -22,13 +22,18 @@ WARM_REGROW_RATIO = 0.5
 def carry_multipliers(old_nlp, new_nlp, lam_g: np.ndarray) -> np.ndarray:
     """``lam_g`` of ``old_nlp``'s rows placed on the same rows (group name and drones) of
     ``new_nlp``; rows new in ``new_nlp`` get 0. Shape ``(new_nlp.lbg.size,)``."""
-    where = {(g.name, d): g.rows.start + k for g in old_nlp.groups for k, d in enumerate(g.drones)}
+    def keys(nlp):      # (group, drones, repeat): the force rows share their drones
+        for g in nlp.groups:
+            seen: dict = {}
+            for k, d in enumerate(g.drones):
+                seen[d] = seen.get(d, -1) + 1
+                yield (g.name, d, seen[d]), g.rows.start + k
+
+    where = dict(keys(old_nlp))
     out = np.zeros(new_nlp.lbg.size)
-    for g in new_nlp.groups:
-        for k, d in enumerate(g.drones):
-            j = where.get((g.name, d))
-            if j is not None:
-                out[g.rows.start + k] = lam_g[j]
+    for key, row in keys(new_nlp):
+        if key in where:
+            out[row] = lam_g[where[key]]
     return out
 
 
@@ -83,7 +88,8 @@ class RowsMixin:
                                           ) - self.clearance_pairs
                 if add or add_clr:
                     redo.append(k)
-                    close[k] = self._closest_ratio(a.physics.positions_m, add)
+                    # (a clearance row added: from its own start, as before; not measured)
+                    close[k] = 0.0 if add_clr else self._closest_ratio(a.physics.positions_m, add)
                     new |= add
                     new_clr |= add_clr
             if not new and not new_clr:
