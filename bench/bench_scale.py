@@ -64,12 +64,22 @@ def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None
                                                       time_limit_s=time_limit_s,
                                                       continuation=continuation))
     build = time.perf_counter() - t
+    its = []
+    run = sol._run
+
+    def counted(which, *args, **kw):    # the iterations of every IPOPT run (--detail)
+        att = run(which, *args, **kw)
+        its.append(f"{which} {att.iterations}")
+        return att
+    sol._run = counted
+    c = time.process_time()
     t = time.perf_counter()
     r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
     dt = time.perf_counter() - t
+    cpu = time.process_time() - c
     ok = bool(r.success) and r.x is not None
     cost = judge(system, POS, R0, r.x)[1] if ok else float("nan")
-    return {"time_s": dt, "build_s": build, "verified": ok and judge(system, POS, R0, r.x)[0],
+    return {"time_s": dt, "cpu_s": cpu, "iterations": its, "build_s": build, "verified": ok and judge(system, POS, R0, r.x)[0],
             "cost_w": cost, "safe_rows": sol.n_safe_rows, "n_nlps_built": len(sol._nlps),
             "n_starts": r.n_starts, "iterations_kept": r.n_iterations,
             "status": r.status.value, "message": r.message[:300]}
@@ -146,6 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-warm", action="store_true", help="skip the n = 3 warm-path timing")
     ap.add_argument("--continuation", type=float, default=None,
                     help="also SolverOptions(continuation=F) (active pairs), same starts")
+    ap.add_argument("--detail", action="store_true",
+                    help="also print the active path's constructor time, solve CPU time, NLP "
+                         "builds and the IPOPT iterations of every run")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
     rows = []
@@ -155,6 +168,10 @@ def main(argv=None) -> int:
         s = no_clearance(make_system(n, layout=a.layout))
         k = starts_for(n)
         act = ours(s, "auto", k, a.seed, a.time_limit)
+        if a.detail:
+            print(f"     active path: constructor {act['build_s']:.3f} s, solve CPU "
+                  f"{act['cpu_s']:.3f} s, {act['n_nlps_built']} NLPs built, IPOPT iterations "
+                  f"{act['iterations']}", flush=True)
         if not act["verified"]:
             print(f"     active path: {act['status']}: {act['message']}", flush=True)
         full = ours(s, "all", k, a.seed, a.time_limit) if n <= a.all_max else None
