@@ -20,6 +20,7 @@ from .formation import (
     margin_line,
     margin_summary,
     solve_mission,
+    stage_formations_figure,
     terminal_summary,
     write_outputs,
 )
@@ -90,6 +91,8 @@ def run_solve(args: argparse.Namespace) -> int:
         with Progress("solve: formations", total, enabled=not quiet) as prog:
             solver.on_solve = prog.update
             mission = solve_mission(system, solver=solver, audit_starts=audit)
+        if plot:   # drawn on the other core while the trajectory is computed
+            stage_formations_figure(system, mission, out)
         extra: dict = {}
         traj_report = None
         if mission.success and topts is not None:
@@ -112,6 +115,8 @@ def run_solve(args: argparse.Namespace) -> int:
             len(traj_report.waypoint_times_s) == len(system.waypoints) else None
         write_outputs(system, mission, out, plot=plot, extra=extra, flown_times_s=flown)
         exported = None
+        if export or simulate:
+            out.wait()  # the figures are in place before anything reads the staging folder
         if export and traj_report is not None and traj_report.success:
             from .export import export_run
 

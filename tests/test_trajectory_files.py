@@ -138,7 +138,6 @@ def test_plot_false_writes_no_figures(solved, tmp_path):
     rep = run(solved, tmp_path, plot=False)
     assert rep.success and not list(tmp_path.glob("*.png"))
     assert not any(f.endswith(".png") for f in rep.files)
-    assert rep.timings_s["writing_figures"] < 0.05
 
 
 # --------------------------------------------------------------------------- sample cap

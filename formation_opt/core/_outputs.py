@@ -244,6 +244,7 @@ class OutputSet:
         self._files: dict[str, Path] = {}
         self._lock: _Lock | None = None
         self._created_outdir = False
+        self._pending: list = []          # BackgroundWriter of outputs still being drawn
         self.published: PublishResult | None = None
 
     # ------------------------------------------------------------------ context
@@ -273,6 +274,9 @@ class OutputSet:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        for w in self._pending:           # abandoned: stop children before the folder goes
+            w.cancel()
+        self._pending.clear()
         if self.staging is not None:
             shutil.rmtree(self.staging, ignore_errors=True)
             self.staging = None
@@ -301,6 +305,25 @@ class OutputSet:
         p.parent.mkdir(parents=True, exist_ok=True)
         self._files[rel] = p
         return p
+
+    def stage_later(self, rels: Iterable[str | os.PathLike], fn: Callable[..., object]) -> None:
+        """Stage the outputs ``rels``, written by ``fn(*paths)`` while the run goes on.
+
+        ``fn`` runs in a forked child process (:class:`~formation_opt.core._background.
+        BackgroundWriter`; in this process where that is not possible) and gets the staging
+        paths of ``rels`` in order. :meth:`wait` (called by :meth:`publish`) makes sure every
+        file exists, drawing it here if the child failed; leaving the block without publishing
+        stops the child.
+        """
+        from ._background import BackgroundWriter
+
+        paths = [self.stage(r) for r in rels]
+        self._pending.append(BackgroundWriter(fn, *paths, paths=paths))
+
+    def wait(self) -> None:
+        """Wait until every output of :meth:`stage_later` is written (before reading them)."""
+        while self._pending:
+            self._pending.pop(0).wait()
 
     def adopt(self, rel_dir: str | os.PathLike) -> list[str]:
         """Add every file another writer put under ``staging/rel_dir`` to the set."""
@@ -363,6 +386,7 @@ class OutputSet:
         """Put the staged set in place (see the module notes) and write the manifest."""
         if self.staging is None:
             raise RuntimeError("OutputSet.publish() outside its 'with' block")
+        self.wait()
         d = self.outdir
         rels = self.names
         self.check_targets(rels)

@@ -18,7 +18,7 @@ from ._dynamic import Motion, inertia_matrix, inertial_moment, payload_inertia
 from ._feasibility import necessary_conditions
 from ._margins import WARN_FRACTION, margin_line, margin_summary
 from ._mission import MissionResult, audit_mission, solve_mission
-from ._output import terminal_summary, write_outputs
+from ._output import stage_formations_figure, terminal_summary, write_outputs
 from ._plot import equal_aspect_3d
 from ._problem import FormationProblem, SolverOptions
 from ._solver import FormationResult, FormationSolver, solve_formation
@@ -28,7 +28,7 @@ __all__ = [
     "Motion", "inertia_matrix", "inertial_moment", "payload_inertia",
     "necessary_conditions", "MissionResult", "audit_mission", "solve_mission",
     "FormationProblem", "SolverOptions", "FormationResult", "FormationSolver", "solve_formation",
-    "FormationCheck", "verify_formation", "write_outputs", "terminal_summary",
+    "FormationCheck", "verify_formation", "write_outputs", "stage_formations_figure", "terminal_summary",
     "equal_aspect_3d", "WARN_FRACTION", "margin_line", "margin_summary", "checked_pairs",
     "clearances", "point_segment_distance", "segment_segment_distance",
 ]

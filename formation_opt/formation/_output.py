@@ -8,6 +8,7 @@ at UTM-like coordinates).
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -125,6 +126,20 @@ def write_outputs(system: System, mission: MissionResult, outdir: str | os.PathL
     return files
 
 
+def _save_formations(system: System, mission: MissionResult, path: Path) -> None:
+    atomic_savefig(path, plot_formations(system, mission))
+
+
+def stage_formations_figure(system: System, mission: MissionResult, out: OutputSet) -> None:
+    """Stage ``formations.png``, drawn in a child process while the run goes on.
+
+    ``formation-opt solve`` calls this right after the formations are solved, so the figure is
+    drawn while the trajectory is computed (:meth:`OutputSet.stage_later`); a later
+    :func:`write_outputs` into the same set then does not draw it again.
+    """
+    out.stage_later(["formations.png"], functools.partial(_save_formations, system, mission))
+
+
 def _stage_outputs(system: System, mission: MissionResult, out: OutputSet, plot: bool,
                    extra: dict | None, flown_times_s=None) -> list[Path]:
     cols = formations_columns(system, mission, flown_times_s)
@@ -132,7 +147,8 @@ def _stage_outputs(system: System, mission: MissionResult, out: OutputSet, plot:
     check_written(out.stage("formations.csv"), cols)
     files = [out.final("formations.csv")]
     if plot:
-        atomic_savefig(out.stage("formations.png"), plot_formations(system, mission))
+        if "formations.png" not in out.names:     # (solve stages it as soon as it can)
+            stage_formations_figure(system, mission, out)
         files.append(out.final("formations.png"))
     atomic_write_json(out.stage("summary.json"), summary_dict(system, mission, extra))
     files.append(out.final("summary.json"))

@@ -29,6 +29,7 @@ wrote them and they are unchanged (docs/reliability.md); a failed mission writes
 from __future__ import annotations
 
 import copy
+import functools
 import os
 import time
 from collections.abc import Iterable, Iterator
@@ -129,8 +130,10 @@ class TrajectoryReport:
     waypoint_times_s : list of float
         After stretching.
     timings_s : dict
-        "continuation", "fitting", "checking", "writing" (of which "writing_figures"), and
-        "dynamic" with ``trajectory.dynamic``.
+        "continuation", "fitting", "checking", "writing" (of which "writing_figures": starting
+        the figures, which are drawn in a child process while the files are written; the
+        output set waits for them before it publishes), and "dynamic" with
+        ``trajectory.dynamic``.
     dynamic : dict
         With ``trajectory.dynamic``: the feed-forward the references assume, the dynamic solves
         and iterations, the residuals of the payload's dynamic balance, the largest change of a
@@ -551,7 +554,12 @@ def _waypoint_lines(ax, times_s) -> None:
     ax.vlines(times_s, 0, 1, transform=ax.get_xaxis_transform(), colors="0.8", lw=0.6, zorder=0)
 
 
-def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> list[Path]:
+FIGURES = ("trajectory_3d.png", "trajectory_time.png", "power.png")
+
+
+def _figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_time: Path,
+             path_power: Path) -> None:
+    """Draw the three trajectory figures (:data:`FIGURES`) into the given paths."""
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
@@ -560,7 +568,6 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> lis
     t, thrust = pl["t"], pl["thrust"]
     colors = [f"C{i % 10}" for i in range(sysm.n)]
     wt = traj.waypoint_times
-    files = []
 
     fig = Figure(figsize=(8, 7))
     ax = fig.add_subplot(projection="3d")
@@ -593,8 +600,7 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> lis
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_title("References (solid, dots), predicted drones (dashed, x), cables at waypoints")
-    atomic_savefig(out.stage("trajectory_3d.png"), fig, dpi=100)
-    files.append(out.final("trajectory_3d.png"))
+    atomic_savefig(path_3d, fig, dpi=100)
 
     fig = Figure(figsize=(12, 9))
     fig.subplots_adjust(left=0.07, right=0.98, top=0.94, bottom=0.07, wspace=0.3, hspace=0.15)
@@ -625,8 +631,7 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> lis
     axs[0, 0].legend(fontsize=7)
     fig.suptitle("Drone references: position, velocity, yaw; thrust fraction (waypoints: grey "
                  "lines, dotted: 80 %)")
-    atomic_savefig(out.stage("trajectory_time.png"), fig, dpi=100)
-    files.append(out.final("trajectory_time.png"))
+    atomic_savefig(path_time, fig, dpi=100)
 
     fig = Figure(figsize=(9, 6))
     fig.subplots_adjust(left=0.1, right=0.98, top=0.93, bottom=0.09, hspace=0.08)
@@ -643,9 +648,7 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], out: OutputSet) -> lis
     ax.set_xlabel("t [s]")
     ax_tot.set_title(r"Power along the mission, $\xi_i\,\|\mu_i + m_i a_i\|^{1.5}$ "
                      "(quasi-static thrust plus m a)")
-    atomic_savefig(out.stage("power.png"), fig, dpi=100)
-    files.append(out.final("power.png"))
-    return files
+    atomic_savefig(path_power, fig, dpi=100)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -772,8 +775,14 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
         warnings.append(f"{total} violations; the first {MAX_VIOLATIONS} are listed")
     ok = total == 0
 
-    # files: flyable only when verified (the publisher removes what an earlier run left)
+    # files: flyable only when verified (the publisher removes what an earlier run left). The
+    # figures are drawn in a child process (core.BackgroundWriter) while the CSVs are written.
     dest = "" if ok else f"{REJECTED_DIR}/"
+    t_fig = time.perf_counter()
+    if plot:
+        pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
+        out.stage_later(FIGURES, functools.partial(_figures, traj, pl))
+    t_fig = time.perf_counter() - t_fig
     for name, frames in (("trajectory.csv", (_trajectory_frame(traj, tc, smp)
                                              for tc, smp in samples())),
                          ("payload_trajectory.csv", (_payload_frame(tc, smp)
@@ -785,10 +794,8 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
             rel = f"{dest}crazyswarm/{name}.csv"
             write_crazyswarm(out.stage(rel), p)
             files.append(out.final(rel))
-    t_fig = time.perf_counter()
     if plot:
-        pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
-        files += _figures(traj, pl, out)
+        files += [out.final(f) for f in FIGURES]
     t2 = time.perf_counter()
 
     n_solves = sum(f.path.solves for f in traj.segments)
@@ -814,5 +821,5 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
         waypoint_times_s=[float(x) for x in traj.waypoint_times], n_continuation_solves=n_solves,
         shape=opts.shape, rate_hz=opts.rate_hz,
         timings_s={**traj.timings, "checking": t1 - t0, "writing": t2 - t1,
-                   "writing_figures": t2 - t_fig},
+                   "writing_figures": t_fig},
         dynamic=dyn, trajectory=traj, **met)
