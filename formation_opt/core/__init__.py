@@ -35,6 +35,7 @@ from ._search import bisect_largest
 from ._status import (
     CVXPY_STATUS,
     IPOPT_STATUS,
+    SQP_STATUS,
     Status,
     check_status,
     deprecated_alias,
@@ -43,7 +44,7 @@ from ._status import (
 
 __all__ = [
     "InputError", "SolverError", "Status", "map_status", "check_status", "deprecated_alias",
-    "IPOPT_STATUS", "CVXPY_STATUS",
+    "IPOPT_STATUS", "SQP_STATUS", "CVXPY_STATUS",
     "atomic_write", "atomic_write_text", "atomic_write_set", "atomic_write_json",
     "atomic_write_csv", "atomic_savefig", "check_writable_dir", "json_clean",
     "OutputSet", "PublishResult", "check_output_file", "check_distinct_outputs", "folder_lock",

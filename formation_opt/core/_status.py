@@ -121,6 +121,19 @@ IPOPT_STATUS: dict[str, Status] = {
     "Internal_Error": Status.SOLVER_ERROR,
 }
 
+# CasADi's sqpmethod (the SQP pass of small teams, formation.SolverOptions.nlp_solver). Only a
+# success that also passes the independent verification is kept; every other status sends the
+# start to IPOPT, whose status then stands, so none of these is ever a result of its own. A
+# status not listed here is not an error: that start also goes to IPOPT.
+SQP_STATUS: dict[str, Status] = {
+    "Solve_Succeeded": Status.OPTIMAL,
+    "Maximum_Iterations_Exceeded": Status.NOT_CONVERGED,
+    "Search_Direction_Becomes_Too_Small": Status.NOT_CONVERGED,
+    "Maximum_WallTime_Exceeded": Status.NOT_CONVERGED,
+    "User_Requested_Stop": Status.NOT_CONVERGED,
+    "Infeasible_Problem_Detected": Status.INFEASIBLE,
+}
+
 # cvxpy problem.status strings (Clarabel, SCS and the rest go through cvxpy's own map), for a
 # problem that may really be infeasible. A problem that is feasible and bounded by
 # construction maps "infeasible"/"unbounded" to NUMERICAL_ERROR instead (see

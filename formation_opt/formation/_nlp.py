@@ -41,6 +41,7 @@ class CompiledNLP:
     groups: tuple[ConstraintGroup, ...]
     _nlp: dict = field(repr=False, default_factory=dict)
     _warm_opts: dict = field(repr=False, default_factory=dict)
+    _sqp_opts: dict = field(repr=False, default_factory=dict)
     _cache: dict = field(repr=False, default_factory=dict)
 
     @property
@@ -49,6 +50,18 @@ class CompiledNLP:
         if "warm" not in self._cache:
             self._cache["warm"] = ca.nlpsol("formation_warm", "ipopt", self._nlp, self._warm_opts)
         return self._cache["warm"]
+
+    @property
+    def sqp(self) -> ca.Function:
+        """CasADi's SQP method on the same NLP (``SolverOptions.nlp_solver``), built on first use.
+
+        L-BFGS Hessian (the exact one is indefinite away from a minimum) and dense QPs solved
+        by DAQP, a dual active-set solver for small dense QPs: about 0.04 ms per iteration at
+        n = 6, against about 0.2 ms for an IPOPT iteration with its sparse MUMPS factorisation.
+        """
+        if "sqp" not in self._cache:
+            self._cache["sqp"] = ca.nlpsol("formation_sqp", "sqpmethod", self._nlp, self._sqp_opts)
+        return self._cache["sqp"]
 
 
 def build_nlp(problem: FormationProblem, options: SolverOptions,
@@ -176,9 +189,14 @@ def build_nlp(problem: FormationProblem, options: SolverOptions,
     warm_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
                       "ipopt.warm_start_mult_bound_push": 1e-9})
+    sqp_opts = {"qpsol": "daqp", "hessian_approximation": "limited-memory",
+                "max_iter": int(options.sqp_max_iter), "tol_pr": 1e-9, "tol_du": 1e-6,
+                "print_time": False, "print_iteration": False, "print_header": False,
+                "print_status": False, "error_on_fail": False,
+                "qpsol_options": {"error_on_fail": False}}
     cold = ca.nlpsol("formation_cold", "ipopt", nlp, base)
     return CompiledNLP(
-        problem=problem, cold=cold, _nlp=nlp, _warm_opts=warm_opts,
+        problem=problem, cold=cold, _nlp=nlp, _warm_opts=warm_opts, _sqp_opts=sqp_opts,
         g_fun=ca.Function("g", [x, par], [g]),
         lbx=lbx, ubx=ubx, lbg=np.array(lbg), ubg=np.array(ubg), groups=tuple(groups))
 

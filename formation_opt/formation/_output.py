@@ -68,7 +68,7 @@ def summary_dict(system: System, mission: MissionResult, extra: dict | None = No
             "residuals": f.verification.residuals if f.verification else None,
             "solve_time_s": f.solve_time_s, "n_starts": f.n_starts,
             "n_ipopt_iterations": f.n_iterations, "ipopt_status": f.backend_status,
-            "origin": f.origin,
+            "nlp_solver": f.nlp_solver, "origin": f.origin,
             # deprecated (kept for one version): the same values under their old names
             "t": w.t_s, "starts_tried": f.n_starts, "ipopt_iterations": f.n_iterations,
         }

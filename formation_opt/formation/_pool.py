@@ -40,12 +40,16 @@ def _solve(key, x0, par) -> dict:
     if key not in nlps:
         nlps[key] = build_nlp(_WORKER["problem"], _WORKER["options"], key[0], key[1])
     nlp = nlps[key]
-    sol = nlp.cold(x0=x0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
-    st = nlp.cold.stats()
+    kw = dict(x0=x0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
+    solver, name = nlp.cold, "ipopt"
+    if _WORKER["options"].sqp_first(_WORKER["problem"].n):
+        solver, name = nlp.sqp, "sqpmethod"   # the caller verifies; IPOPT redoes a failure
+    sol = solver(**kw)
+    st = solver.stats()
     return {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
             "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
             "return_status": str(st.get("return_status", "unknown")),
-            "iter_count": int(st.get("iter_count", 0)), "pid": os.getpid()}
+            "iter_count": int(st.get("iter_count", 0)), "pid": os.getpid(), "solver": name}
 
 
 def _spread(pos, R, h0, pairs) -> np.ndarray:

@@ -50,6 +50,22 @@ class SolverOptions:
         closest to the previous formation is kept (continuity of drone identities).
     ipopt : dict
         Extra IPOPT options (``{"linear_solver": "mumps"}`` ...), passed through unchanged.
+    nlp_solver : {"auto", "ipopt"}
+        ``"auto"`` (the default): for teams of at most ``sqp_max_n`` drones every start (cold
+        and warm) is first solved by CasADi's SQP method (``sqpmethod``: L-BFGS Hessian,
+        dense QPs by DAQP, at most ``sqp_max_iter`` iterations); its answer is kept only when
+        the SQP reports success **and** the formation passes the independent verification,
+        otherwise IPOPT solves the same start as before. For these small NLPs an SQP
+        iteration costs about a fifth of an IPOPT one and the answers are the same
+        (docs/performance.md, "SQP first"). Larger teams, and ``"ipopt"``, use IPOPT only.
+        The SQP pass has no wall-time limit of its own (``sqp_max_iter`` bounds it: a few
+        milliseconds at these sizes); once ``time_limit_s`` is spent it is skipped.
+    sqp_max_n : int
+        Largest team solved SQP-first with ``nlp_solver="auto"`` (8: up to here the best of
+        the multistart equalled IPOPT's in every measured case; at n = 10 and 12 it was up to
+        0.05 % higher in 4 of 6 cases).
+    sqp_max_iter : int
+        Iteration cap of the SQP pass (a start that needs more goes to IPOPT).
     safe_pairs : {"auto", "active", "all"}
         Which drone pairs get a safe-distance row in the NLP. ``"all"``: every pair (n (n-1)/2
         rows, a dense position Hessian). ``"active"``: only pairs that can come close (an
@@ -107,6 +123,9 @@ class SolverOptions:
     max_iter: int = 500
     same_cost_rtol: float = 1e-6
     ipopt: dict = field(default_factory=dict)
+    nlp_solver: str = "auto"
+    sqp_max_n: int = 8
+    sqp_max_iter: int = 100
     safe_pairs: str = "auto"
     large_team: int = 12
     max_starts: int = 64
@@ -129,7 +148,18 @@ class SolverOptions:
         """Whether a team of ``n`` drones uses the active set of safe-distance pairs."""
         return self.safe_pairs == "active" or (self.safe_pairs == "auto" and n > self.large_team)
 
+    def sqp_first(self, n: int) -> bool:
+        """Whether a team of ``n`` drones is solved SQP-first (see ``nlp_solver``)."""
+        return self.nlp_solver == "auto" and n <= self.sqp_max_n
+
     def __post_init__(self) -> None:
+        if self.nlp_solver not in ("auto", "ipopt"):
+            raise InputError(f"expected nlp_solver 'auto' or 'ipopt', got {self.nlp_solver!r}",
+                             key="nlp_solver")
+        for key in ("sqp_max_n", "sqp_max_iter"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                raise InputError(f"expected {key} >= 0, got {v!r}", key=key)
         if self.starts is not None and self.starts < 1:
             raise InputError(f"expected at least 1 start, got {self.starts}", key="starts")
         if self.refresh_starts < 0:

@@ -47,9 +47,12 @@ class FormationResult:
     n_starts : int
         Starts tried (warm, fresh and multistart).
     n_iterations : int
-        IPOPT iterations of the kept start.
+        NLP solver iterations of the kept start.
     backend_status : str
-        IPOPT's return status of the kept start.
+        The NLP solver's return status of the kept start.
+    nlp_solver : str
+        Which solver produced the kept start: "sqpmethod" (CasADi's SQP method, verified) or
+        "ipopt" (``SolverOptions.nlp_solver``).
     origin : str
         "warm", "fresh" (the one fresh start a warm start is compared with), "multistart"
         or "precheck".
@@ -76,6 +79,7 @@ class FormationResult:
     backend_status: str = ""
     origin: str = ""
     violated: list = field(default_factory=list)
+    nlp_solver: str = "ipopt"
     x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
     lam_x: np.ndarray | None = None
@@ -114,6 +118,7 @@ class _Attempt:
     origin: str
     physics: _Physics | None = None
     x0: np.ndarray | None = None   # the initial point of the IPOPT run (growth re-solves)
+    solver: str = "ipopt"          # "sqpmethod" when the SQP pass produced it
 
     @property
     def good(self) -> bool:

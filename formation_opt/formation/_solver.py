@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..core import IPOPT_STATUS, InputError, Progress, Status, map_status, note
+from ..core import IPOPT_STATUS, SQP_STATUS, InputError, Progress, Status, map_status, note
 from ..model import (
     System,
     attachment_points,
@@ -139,32 +139,62 @@ class FormationSolver(StartsMixin, RowsMixin):
         return sum(g.rows.stop - g.rows.start for g in self.nlp.groups if g.name == "safe_distance")
 
     def _run(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
-        solver = self.nlp.warm if which == "warm" else self.nlp.cold
+        """One start: SQP first for small teams (kept only if verified), else/then IPOPT."""
+        if self.options.sqp_first(self.system.n) and not self._out_of_time():
+            att = self._run_sqp(x0, par, lam_g, lam_x, origin)
+            if att is not None:
+                return att
+        return self._run_ipopt(which, x0, par, lam_g, lam_x, origin)
+
+    def _solver_kw(self, x0, par, lam_g, lam_x) -> dict:
         kw = dict(x0=x0, p=par, lbx=self.nlp.lbx, ubx=self.nlp.ubx, lbg=self.nlp.lbg, ubg=self.nlp.ubg)
         if lam_g is not None and np.size(lam_g) == self.nlp.lbg.size:  # (clearance rows added)
             kw.update(lam_g0=lam_g, lam_x0=lam_x)
-        sol = solver(**kw)
-        st = solver.stats()
-        raw = {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
-               "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
-               "return_status": str(st.get("return_status", "unknown")),
-               "iter_count": int(st.get("iter_count", 0))}
+        return kw
+
+    @staticmethod
+    def _raw(sol, st: dict, solver: str) -> dict:
+        return {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
+                "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
+                "return_status": str(st.get("return_status", "unknown")),
+                "iter_count": int(st.get("iter_count", 0)), "solver": solver}
+
+    def _run_sqp(self, x0, par, lam_g, lam_x, origin: str) -> _Attempt | None:
+        """The SQP pass: its answer if the SQP succeeded and it passes verification, else None."""
+        solver = self.nlp.sqp
+        sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
+        raw = self._raw(sol, solver.stats(), "sqpmethod")
+        if SQP_STATUS.get(raw["return_status"]) is not Status.OPTIMAL:
+            return None                    # (any other status, known or not: IPOPT decides)
         att = self._attempt(raw, par, origin)
+        att.x0 = np.asarray(x0, float)
+        return att if att.good else None
+
+    def _run_ipopt(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
+        solver = self.nlp.warm if which == "warm" else self.nlp.cold
+        sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
+        att = self._attempt(self._raw(sol, solver.stats(), "ipopt"), par, origin)
         att.x0 = np.asarray(x0, float)
         return att
 
     def _attempt(self, raw: dict, par, origin: str) -> _Attempt:
-        """An attempt from IPOPT's raw answer (in-process or from a pool worker), verified."""
-        if self.on_solve is not None:
-            self.on_solve()
+        """An attempt from a solver's raw answer (in-process or from a pool worker), verified."""
         backend = raw["return_status"]
-        status = map_status(IPOPT_STATUS, backend, "IPOPT")
+        solver = raw.get("solver", "ipopt")
+        if solver == "ipopt" and self.on_solve is not None:   # (an SQP answer that is not
+            self.on_solve()                                   # kept is redone by IPOPT)
+        if solver == "ipopt":
+            status = map_status(IPOPT_STATUS, backend, "IPOPT")
+        else:
+            status = map_status(SQP_STATUS, backend, "CasADi sqpmethod")
         att = _Attempt(x=raw["x"], lam_g=raw["lam_g"], lam_x=raw["lam_x"], cost=raw["f"],
                        status=status, backend_status=backend, iterations=raw["iter_count"],
-                       verification=None, origin=origin)
+                       verification=None, origin=origin, solver=solver)
         if status.success:
             att.physics = self._physics(att.x, par)
             att.verification = att.physics.verification
+        if solver != "ipopt" and att.good and self.on_solve is not None:
+            self.on_solve()
         return att
 
     def _run_cold_many(self, x0s, par, origin: str) -> list[_Attempt]:
@@ -181,8 +211,10 @@ class FormationSolver(StartsMixin, RowsMixin):
             return out
         pool = self._get_pool(w)
         out = [self._attempt(raw, par, origin) for raw in pool.map(self._rows_key(), x0s, par)]
-        for a, x0 in zip(out, x0s):
+        for k, (a, x0) in enumerate(zip(out, x0s)):
             a.x0 = np.asarray(x0, float)
+            if a.solver != "ipopt" and not a.good:      # the SQP pass failed: IPOPT, here
+                out[k] = self._run_ipopt("cold", x0, par, origin=origin)
         return out
 
     def _rows_key(self) -> tuple:
@@ -449,8 +481,8 @@ class FormationSolver(StartsMixin, RowsMixin):
             references_m=qref, tensions_n=T, thrusts_n=mu, power_w=power, cost_w=float(power.sum()),
             lower_bound_w=self.lower_bound_w, verification=ver,
             solve_time_s=time.perf_counter() - t0, n_starts=tried, n_iterations=a.iterations,
-            backend_status=a.backend_status, origin=a.origin, x=a.x, lam_g=a.lam_g, lam_x=a.lam_x,
-            motion=self._motion(par))
+            backend_status=a.backend_status, origin=a.origin, nlp_solver=a.solver, x=a.x,
+            lam_g=a.lam_g, lam_x=a.lam_x, motion=self._motion(par))
 
     def _motion(self, par: np.ndarray) -> Motion | None:
         if not np.any(par[12:]):
