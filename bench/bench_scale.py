@@ -58,11 +58,11 @@ def starts_for(n: int) -> int:
 
 
 def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None,
-         continuation: float | None = None) -> dict:
+         continuation: float | None = None, **solver_kw) -> dict:
     t = time.perf_counter()
     sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs=mode, seed=seed, large_team=12,
                                                       time_limit_s=time_limit_s,
-                                                      continuation=continuation))
+                                                      continuation=continuation, **solver_kw))
     build = time.perf_counter() - t
     t = time.perf_counter()
     r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
@@ -146,15 +146,24 @@ def main(argv=None) -> int:
     ap.add_argument("--no-warm", action="store_true", help="skip the n = 3 warm-path timing")
     ap.add_argument("--continuation", type=float, default=None,
                     help="also SolverOptions(continuation=F) (active pairs), same starts")
+    ap.add_argument("--sqp-max-n", type=int, default=None,
+                    help="SolverOptions.sqp_max_n of the active path (default: the solver's)")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
+    kw = {} if a.sqp_max_n is None else {"sqp_max_n": a.sqp_max_n}
     rows = []
     print(f"{'n':>4} {'k':>2} | {'active s':>9} {'cost W':>11} {'rows':>5} | {'all s':>8} "
           f"{'cost W':>11} {'rows':>5} | {'SLSQPx s':>9} {'cost W':>11} | all/act  sq/act", flush=True)
     for n in a.sizes:
         s = no_clearance(make_system(n, layout=a.layout))
         k = starts_for(n)
-        act = ours(s, "auto", k, a.seed, a.time_limit)
+        act = ours(s, "auto", k, a.seed, a.time_limit, **kw)
+        ipo = None
+        if fo.SolverOptions(**kw).sqp_first(n):    # today's IPOPT-only path, same starts
+            ipo = ours(s, "auto", k, a.seed, a.time_limit, nlp_solver="ipopt")
+            print(f"     IPOPT only (nlp_solver='ipopt'): {ipo['time_s']:.3f} s, "
+                  f"{ipo['cost_w']:.4f} W; {ipo['time_s'] / act['time_s']:.2f}x the active "
+                  f"path (SQP first)", flush=True)
         if not act["verified"]:
             print(f"     active path: {act['status']}: {act['message']}", flush=True)
         full = ours(s, "all", k, a.seed, a.time_limit) if n <= a.all_max else None
@@ -167,7 +176,8 @@ def main(argv=None) -> int:
                   f"{cont['time_s'] / act['time_s']:.2f}x the active path", flush=True)
         sq = slsqp(s, k, a.seed) if n <= a.slsqp_max else None
         fd = slsqp(s, k, a.seed, exact=False) if n <= a.fd_max else None
-        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "continuation": cont,
+        row = {"n": n, "starts": k, "active": act, "ipopt_only": ipo, "all_pairs": full,
+               "continuation": cont,
                "slsqp_exact": sq,
                "slsqp_fd": fd}
         if fd:
