@@ -94,6 +94,8 @@ class FormationSolver(StartsMixin, RowsMixin):
                                                       SPREAD_PAIR_FACTOR)
         self._nlps: dict = {}
         self.nlp: CompiledNLP = self._build()
+        if self.options.sqp_first(system.n):
+            _ = self.nlp.sqp   # built with the NLP, like IPOPT's cold solver (3-14 ms at n = 3-10)
         self._relaxed = None   # the solver at scaled safe distances (options.continuation)
         if self.options.continuation is not None and system.n > self.options.large_team:
             c = system.constraints
