@@ -64,6 +64,15 @@ class CompiledNLP:
         return self._cache["sqp"]
 
 
+def raw_answer(sol: dict, stats: dict, solver: str) -> dict:
+    """A solver call's answer as plain numpy (what a pool worker sends back): ``x``,
+    multipliers, cost, return status, iterations and which solver ("ipopt", "sqpmethod")."""
+    return {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
+            "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
+            "return_status": str(stats.get("return_status", "unknown")),
+            "iter_count": int(stats.get("iter_count", 0)), "solver": solver}
+
+
 def build_nlp(problem: FormationProblem, options: SolverOptions,
               clearance_pairs: frozenset = frozenset(),
               safe_pairs: frozenset | None = None) -> CompiledNLP:

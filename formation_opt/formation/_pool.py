@@ -34,7 +34,7 @@ def _init(problem, options, key) -> None:
 
 
 def _solve(key, x0, par) -> dict:
-    from ._nlp import build_nlp
+    from ._nlp import build_nlp, raw_answer
 
     nlps = _WORKER["nlps"]
     if key not in nlps:
@@ -45,11 +45,7 @@ def _solve(key, x0, par) -> dict:
     if _WORKER["options"].sqp_first(_WORKER["problem"].n):
         solver, name = nlp.sqp, "sqpmethod"   # the caller verifies; IPOPT redoes a failure
     sol = solver(**kw)
-    st = solver.stats()
-    return {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
-            "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
-            "return_status": str(st.get("return_status", "unknown")),
-            "iter_count": int(st.get("iter_count", 0)), "pid": os.getpid(), "solver": name}
+    return {**raw_answer(sol, solver.stats(), name), "pid": os.getpid()}
 
 
 def _spread(pos, R, h0, pairs) -> np.ndarray:

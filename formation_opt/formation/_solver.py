@@ -24,7 +24,7 @@ from ..model import (
 )
 from ._dynamic import Motion
 from ._feasibility import necessary_conditions
-from ._nlp import CompiledNLP, build_nlp, describe_violations, violations
+from ._nlp import CompiledNLP, build_nlp, describe_violations, raw_answer, violations
 from ._pairs import (
     close_left_out,
     initial_pairs,
@@ -154,18 +154,11 @@ class FormationSolver(StartsMixin, RowsMixin):
             kw.update(lam_g0=lam_g, lam_x0=lam_x)
         return kw
 
-    @staticmethod
-    def _raw(sol, st: dict, solver: str) -> dict:
-        return {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
-                "lam_x": np.asarray(sol["lam_x"]).ravel(), "f": float(sol["f"]),
-                "return_status": str(st.get("return_status", "unknown")),
-                "iter_count": int(st.get("iter_count", 0)), "solver": solver}
-
     def _run_sqp(self, x0, par, lam_g, lam_x, origin: str) -> _Attempt | None:
         """The SQP pass: its answer if the SQP succeeded and it passes verification, else None."""
         solver = self.nlp.sqp
         sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
-        raw = self._raw(sol, solver.stats(), "sqpmethod")
+        raw = raw_answer(sol, solver.stats(), "sqpmethod")
         if SQP_STATUS.get(raw["return_status"]) is not Status.OPTIMAL:
             return None                    # (any other status, known or not: IPOPT decides)
         att = self._attempt(raw, par, origin)
@@ -175,7 +168,7 @@ class FormationSolver(StartsMixin, RowsMixin):
     def _run_ipopt(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
         solver = self.nlp.warm if which == "warm" else self.nlp.cold
         sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
-        att = self._attempt(self._raw(sol, solver.stats(), "ipopt"), par, origin)
+        att = self._attempt(raw_answer(sol, solver.stats(), "ipopt"), par, origin)
         att.x0 = np.asarray(x0, float)
         return att
 
