@@ -58,11 +58,11 @@ def starts_for(n: int) -> int:
 
 
 def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None,
-         continuation: float | None = None) -> dict:
+         continuation: float | None = None, **solver_kw) -> dict:
     t = time.perf_counter()
     sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs=mode, seed=seed, large_team=12,
                                                       time_limit_s=time_limit_s,
-                                                      continuation=continuation))
+                                                      continuation=continuation, **solver_kw))
     build = time.perf_counter() - t
     its = []
     run = sol._run
@@ -79,7 +79,8 @@ def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None
     cpu = time.process_time() - c
     ok = bool(r.success) and r.x is not None
     cost = judge(system, POS, R0, r.x)[1] if ok else float("nan")
-    return {"time_s": dt, "cpu_s": cpu, "iterations": its, "build_s": build, "verified": ok and judge(system, POS, R0, r.x)[0],
+    return {"time_s": dt, "cpu_s": cpu, "iterations": its, "build_s": build,
+            "verified": ok and judge(system, POS, R0, r.x)[0],
             "cost_w": cost, "safe_rows": sol.n_safe_rows, "n_nlps_built": len(sol._nlps),
             "n_starts": r.n_starts, "iterations_kept": r.n_iterations,
             "status": r.status.value, "message": r.message[:300]}
@@ -159,19 +160,28 @@ def main(argv=None) -> int:
     ap.add_argument("--detail", action="store_true",
                     help="also print the active path's constructor time, solve CPU time, NLP "
                          "builds and the IPOPT iterations of every run")
+    ap.add_argument("--sqp-max-n", type=int, default=None,
+                    help="SolverOptions.sqp_max_n of the active path (default: the solver's)")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
+    kw = {} if a.sqp_max_n is None else {"sqp_max_n": a.sqp_max_n}
     rows = []
     print(f"{'n':>4} {'k':>2} | {'active s':>9} {'cost W':>11} {'rows':>5} | {'all s':>8} "
           f"{'cost W':>11} {'rows':>5} | {'SLSQPx s':>9} {'cost W':>11} | all/act  sq/act", flush=True)
     for n in a.sizes:
         s = no_clearance(make_system(n, layout=a.layout))
         k = starts_for(n)
-        act = ours(s, "auto", k, a.seed, a.time_limit)
+        act = ours(s, "auto", k, a.seed, a.time_limit, **kw)
         if a.detail:
             print(f"     active path: constructor {act['build_s']:.3f} s, solve CPU "
                   f"{act['cpu_s']:.3f} s, {act['n_nlps_built']} NLPs built, IPOPT iterations "
                   f"{act['iterations']}", flush=True)
+        ipo = None
+        if fo.SolverOptions(**kw).sqp_first(n):    # today's IPOPT-only path, same starts
+            ipo = ours(s, "auto", k, a.seed, a.time_limit, nlp_solver="ipopt")
+            print(f"     IPOPT only (nlp_solver='ipopt'): {ipo['time_s']:.3f} s, "
+                  f"{ipo['cost_w']:.4f} W; {ipo['time_s'] / act['time_s']:.2f}x the active "
+                  f"path (SQP first)", flush=True)
         if not act["verified"]:
             print(f"     active path: {act['status']}: {act['message']}", flush=True)
         full = ours(s, "all", k, a.seed, a.time_limit) if n <= a.all_max else None
@@ -184,7 +194,8 @@ def main(argv=None) -> int:
                   f"{cont['time_s'] / act['time_s']:.2f}x the active path", flush=True)
         sq = slsqp(s, k, a.seed) if n <= a.slsqp_max else None
         fd = slsqp(s, k, a.seed, exact=False) if n <= a.fd_max else None
-        row = {"n": n, "starts": k, "active": act, "all_pairs": full, "continuation": cont,
+        row = {"n": n, "starts": k, "active": act, "ipopt_only": ipo, "all_pairs": full,
+               "continuation": cont,
                "slsqp_exact": sq,
                "slsqp_fd": fd}
         if fd:
