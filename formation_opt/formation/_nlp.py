@@ -265,7 +265,7 @@ def _compile(problem, options, x, par, cost, g, lbg, ubg, groups, derivs) -> Com
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
                       "ipopt.warm_start_mult_bound_push": 1e-9})
     sqp_opts = {"qpsol": "daqp", "hessian_approximation": "limited-memory",
-                "max_iter": int(options.sqp_max_iter), "tol_pr": 1e-9, "tol_du": 1e-6,
+                "max_iter": int(options.sqp_max_iter), "tol_pr": 1e-9, "tol_du": 1e-9,
                 "print_time": False, "print_iteration": False, "print_header": False,
                 "print_status": False, "error_on_fail": False,
                 "qpsol_options": {"error_on_fail": False}}
