@@ -113,7 +113,8 @@ def run_solve(args: argparse.Namespace) -> int:
         extra["thrust_margins"] = margins
         flown = traj_report.waypoint_times_s if traj_report is not None and \
             len(traj_report.waypoint_times_s) == len(system.waypoints) else None
-        write_outputs(system, mission, out, plot=plot, extra=extra, flown_times_s=flown)
+        write_outputs(system, mission, out, plot=plot, extra=extra, flown_times_s=flown,
+                      figure_staged=plot)
         exported = None
         if export or simulate:
             out.wait()  # the figures are in place before anything reads the staging folder

@@ -133,3 +133,127 @@ def test_solve_writes_the_same_bytes_with_and_without_the_child(tmp_path, monkey
     assert {"formations.png", "trajectory_3d.png", "trajectory_time.png", "power.png"} <= set(names)
     for rel in names:
         assert (tmp_path / "bg" / rel).read_bytes() == (tmp_path / "serial" / rel).read_bytes(), rel
+
+
+@fork_only
+def test_an_interrupt_while_waiting_stops_the_child(tmp_path):
+    pid_file = tmp_path / "pid"
+
+    def slow(path):
+        pid_file.write_text(str(os.getpid()))
+        time.sleep(60)
+        write_pid(path)
+
+    out_dir = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        with OutputSet(out_dir) as out:
+            out.stage_later(["fig.png"], slow)
+            proc = out._pending[0]._proc
+            real_join = proc.join
+            calls = []
+
+            def join(timeout=None):               # Ctrl-C arrives while publish() waits
+                calls.append(timeout)
+                if len(calls) == 1:
+                    raise KeyboardInterrupt
+                return real_join(timeout)
+
+            proc.join = join
+            for _ in range(500):                 # until the child runs
+                if pid_file.exists() and pid_file.read_text():
+                    break
+                time.sleep(0.01)
+            out.publish()
+    with pytest.raises(ProcessLookupError):
+        os.kill(int(pid_file.read_text()), 0)
+    assert not out_dir.exists()
+
+
+@fork_only
+def test_the_child_does_not_hold_the_folder_lock(tmp_path):
+    seen = tmp_path / "lock_fd_in_child"
+    with OutputSet(tmp_path / "out") as out:
+        fd = out._lock.fd
+
+        def probe(path):
+            try:
+                os.fstat(fd)
+                seen.write_text("open")
+            except OSError:
+                seen.write_text("closed")
+            write_pid(path)
+
+        out.stage_later(["fig.png"], probe)
+        out.publish()
+    assert seen.read_text() == "closed"
+
+
+def _writer_in_a_pool_worker(path):
+    w = bg.BackgroundWriter(write_pid, path, paths=[path])
+    w.wait()
+    return w.forked, os.getpid()
+
+
+@fork_only
+def test_a_daemonic_process_draws_in_process(tmp_path):
+    import multiprocessing
+
+    f = tmp_path / "a.txt"
+    with multiprocessing.get_context("fork").Pool(1) as pool:   # pool workers are daemonic
+        forked, pid = pool.apply(_writer_in_a_pool_worker, (f,))
+    assert not forked and int(f.read_text()) == pid
+
+
+@fork_only
+def test_a_killed_run_leaves_no_child_behind(tmp_path):
+    import subprocess
+    import sys
+    import textwrap
+
+    pid_file = tmp_path / "child_pid"
+    script = tmp_path / "run.py"
+    script.write_text(textwrap.dedent(f"""
+        import os, time
+        from formation_opt.core import _background as bg
+        def slow(path):
+            open({str(pid_file)!r}, "w").write(str(os.getpid()))
+            time.sleep(60)
+        w = bg.BackgroundWriter(slow, {str(tmp_path / "x")!r})
+        time.sleep(60)
+    """))
+    run = subprocess.Popen([sys.executable, str(script)], cwd=str(Path(bg.__file__).parents[2]))
+    try:
+        for _ in range(1000):
+            if pid_file.exists() and pid_file.read_text():
+                break
+            time.sleep(0.02)
+        child = int(pid_file.read_text())
+        run.kill()                                   # SIGKILL: no cleanup code runs
+        run.wait()
+        for _ in range(500):                         # the kernel sends the child SIGTERM
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.02)
+        with pytest.raises(ProcessLookupError):
+            os.kill(child, 0)
+    finally:
+        run.kill()
+
+
+def hangs_in_child(path):
+    if os.getpid() != PARENT:
+        time.sleep(60)
+    write_pid(path)
+
+
+@fork_only
+def test_a_hung_child_is_stopped_and_the_file_drawn_here(tmp_path):
+    f = tmp_path / "a.txt"
+    w = bg.BackgroundWriter(hangs_in_child, f, paths=[f], timeout_s=0.5)
+    child = w._proc.pid
+    w.wait()
+    assert int(f.read_text()) == PARENT
+    with pytest.raises(ProcessLookupError):
+        os.kill(child, 0)

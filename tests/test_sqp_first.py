@@ -113,3 +113,31 @@ def test_bad_solver_options_are_refused(kw, key):
     with pytest.raises(fo.InputError) as e:
         fo.SolverOptions(**kw)
     assert e.value.key == key
+
+
+def test_on_the_process_pool_failed_sqp_runs_go_to_ipopt_on_the_workers():
+    s = fo.load_system(DATA / "rigid_plate_4.yaml")
+    w = s.waypoints[1]
+    ref = fo.FormationSolver(s, fo.SolverOptions(starts=6, seed=3, nlp_solver="ipopt")).solve(
+        w.position_m, w.rotation)
+    with fo.FormationSolver(s, fo.SolverOptions(starts=6, seed=3, workers=2,
+                                                sqp_max_iter=1)) as sol:
+        redone = []
+        real = sol._run_ipopt
+        sol._run_ipopt = lambda *a, **k: redone.append(1) or real(*a, **k)
+        r = sol.solve(w.position_m, w.rotation)
+        assert sol._pool is not None and not redone     # nothing redone in this process
+    assert r.success and r.nlp_solver == "ipopt"
+    assert r.cost_w == ref.cost_w and np.array_equal(r.positions_m, ref.positions_m)
+
+
+def test_an_unlisted_sqp_status_is_not_an_error_and_not_kept():
+    s = fo.load_system(DATA / "point_mass_ch8.yaml")
+    sol = fo.FormationSolver(s)
+    par = sol.problem.parameter(np.array([0.0, 0.0, 0.6]), np.eye(3))
+    n = s.n
+    raw = {"x": np.zeros(4 * n), "lam_g": np.zeros(sol.nlp.lbg.size), "lam_x": np.zeros(4 * n),
+           "f": 0.0, "return_status": "Non_Regular_Sensitivities", "iter_count": 3,
+           "solver": "sqpmethod"}
+    att = sol._attempt(raw, par, "multistart")
+    assert att.status is fo.Status.NOT_CONVERGED and not att.good

@@ -318,12 +318,15 @@ class OutputSet:
         from ._background import BackgroundWriter
 
         paths = [self.stage(r) for r in rels]
-        self._pending.append(BackgroundWriter(fn, *paths, paths=paths))
+        lock_fd = self._lock.fd if self._lock is not None else None
+        self._pending.append(BackgroundWriter(
+            fn, *paths, paths=paths, close_fds=() if lock_fd is None else (lock_fd,)))
 
     def wait(self) -> None:
         """Wait until every output of :meth:`stage_later` is written (before reading them)."""
         while self._pending:
-            self._pending.pop(0).wait()
+            self._pending[0].wait()   # (still listed while it runs: __exit__ can stop it)
+            self._pending.pop(0)
 
     def adopt(self, rel_dir: str | os.PathLike) -> list[str]:
         """Add every file another writer put under ``staging/rel_dir`` to the set."""

@@ -98,7 +98,7 @@ def summary_dict(system: System, mission: MissionResult, extra: dict | None = No
 
 def write_outputs(system: System, mission: MissionResult, outdir: str | os.PathLike | OutputSet,
                   *, plot: bool = True, extra: dict | None = None,
-                  flown_times_s=None) -> list[Path]:
+                  flown_times_s=None, figure_staged: bool = False) -> list[Path]:
     """Write formations.csv, summary.json and (optionally) formations.png.
 
     Parameters
@@ -109,6 +109,9 @@ def write_outputs(system: System, mission: MissionResult, outdir: str | os.PathL
         ``OutputSet``: the files are only staged in it, and the caller publishes.
     flown_times_s : array_like, shape (n_waypoints,), optional
         The stretched waypoint times of the trajectory (``t_flown`` in formations.csv).
+    figure_staged : bool
+        ``formations.png`` of this mission is already staged in the ``OutputSet``
+        (:func:`stage_formations_figure`, as ``formation-opt solve`` does): not drawn again.
 
     Returns
     -------
@@ -116,7 +119,7 @@ def write_outputs(system: System, mission: MissionResult, outdir: str | os.PathL
         The files at their final places.
     """
     if isinstance(outdir, OutputSet):
-        return _stage_outputs(system, mission, outdir, plot, extra, flown_times_s)
+        return _stage_outputs(system, mission, outdir, plot, extra, flown_times_s, figure_staged)
     with OutputSet(outdir, "outdir", command="write_outputs",
                    scope=lambda rel: rel in FORMATION_FILES,
                    inputs=[(system.source, "the mission file")]) as out:
@@ -134,20 +137,21 @@ def stage_formations_figure(system: System, mission: MissionResult, out: OutputS
     """Stage ``formations.png``, drawn in a child process while the run goes on.
 
     ``formation-opt solve`` calls this right after the formations are solved, so the figure is
-    drawn while the trajectory is computed (:meth:`OutputSet.stage_later`); a later
-    :func:`write_outputs` into the same set then does not draw it again.
+    drawn while the trajectory is computed (:meth:`OutputSet.stage_later`); its later
+    :func:`write_outputs` into the same set passes ``figure_staged=True``.
     """
     out.stage_later(["formations.png"], functools.partial(_save_formations, system, mission))
 
 
 def _stage_outputs(system: System, mission: MissionResult, out: OutputSet, plot: bool,
-                   extra: dict | None, flown_times_s=None) -> list[Path]:
+                   extra: dict | None, flown_times_s=None,
+                   figure_staged: bool = False) -> list[Path]:
     cols = formations_columns(system, mission, flown_times_s)
     atomic_write_csv(out.stage("formations.csv"), cols, float_format=FLOAT_FORMAT)
     check_written(out.stage("formations.csv"), cols)
     files = [out.final("formations.csv")]
     if plot:
-        if "formations.png" not in out.names:     # (solve stages it as soon as it can)
+        if not figure_staged:                      # (solve stages it as soon as it can)
             stage_formations_figure(system, mission, out)
         files.append(out.final("formations.png"))
     atomic_write_json(out.stage("summary.json"), summary_dict(system, mission, extra))

@@ -41,11 +41,13 @@ def _solve(key, x0, par) -> dict:
         nlps[key] = build_nlp(_WORKER["problem"], _WORKER["options"], key[0], key[1])
     nlp = nlps[key]
     kw = dict(x0=x0, p=par, lbx=nlp.lbx, ubx=nlp.ubx, lbg=nlp.lbg, ubg=nlp.ubg)
-    solver, name = nlp.cold, "ipopt"
     if _WORKER["options"].sqp_first(_WORKER["problem"].n):
-        solver, name = nlp.sqp, "sqpmethod"   # the caller verifies; IPOPT redoes a failure
-    sol = solver(**kw)
-    return {**raw_answer(sol, solver.stats(), name), "pid": os.getpid()}
+        # the SQP pass; any status but a success goes to IPOPT here, on the worker (the caller
+        # verifies a success and redoes it with IPOPT if the formation fails verification)
+        raw = raw_answer(nlp.sqp(**kw), nlp.sqp.stats(), "sqpmethod")
+        if raw["return_status"] == "Solve_Succeeded":
+            return {**raw, "pid": os.getpid()}
+    return {**raw_answer(nlp.cold(**kw), nlp.cold.stats(), "ipopt"), "pid": os.getpid()}
 
 
 def _spread(pos, R, h0, pairs) -> np.ndarray:

@@ -182,8 +182,8 @@ class FormationSolver(StartsMixin, RowsMixin):
             self.on_solve()                                   # kept is redone by IPOPT)
         if solver == "ipopt":
             status = map_status(IPOPT_STATUS, backend, "IPOPT")
-        else:
-            status = map_status(SQP_STATUS, backend, "CasADi sqpmethod")
+        else:   # (not a result of its own: an unlisted status only sends the start to IPOPT)
+            status = SQP_STATUS.get(backend, Status.NOT_CONVERGED)
         att = _Attempt(x=raw["x"], lam_g=raw["lam_g"], lam_x=raw["lam_x"], cost=raw["f"],
                        status=status, backend_status=backend, iterations=raw["iter_count"],
                        verification=None, origin=origin, solver=solver)
@@ -495,7 +495,7 @@ class FormationSolver(StartsMixin, RowsMixin):
             cost_w=float("nan"), lower_bound_w=self.lower_bound_w, verification=None,
             solve_time_s=time.perf_counter() - t0, n_starts=tried,
             n_iterations=a.iterations if a else 0, backend_status=a.backend_status if a else "",
-            origin=origin, violated=viol, x=None)
+            origin=origin, violated=viol, nlp_solver=a.solver if a else "", x=None)
 
 
 def solve_formation(system: System, position_m, rotation=None, options: SolverOptions | None = None,
