@@ -5,6 +5,7 @@ change nothing for the user (the writer is redone in-process, and its error, if 
 a serial run raises), and an abandoned run must stop its child and leave OUTDIR as it was.
 """
 
+import functools
 import os
 import signal
 import time
@@ -39,6 +40,20 @@ def killed_in_child(path):
 def child_writes_nothing(path):
     if os.getpid() == PARENT:
         write_pid(path)
+
+
+def slow_writer(pid_file, path):
+    """Says its pid, then takes a minute (the tests stop it long before)."""
+    pid_file.write_text(str(os.getpid()))
+    time.sleep(60)
+    write_pid(path)
+
+
+def wait_for_child(pid_file):
+    for _ in range(500):
+        if pid_file.exists() and pid_file.read_text():
+            return
+        time.sleep(0.01)
 
 
 def always_fails(path):
@@ -86,21 +101,13 @@ def test_an_error_reaches_the_caller_and_nothing_is_published(tmp_path):
 @fork_only
 def test_an_abandoned_run_stops_its_child(tmp_path):
     pid_file = tmp_path / "pid"
-
-    def slow(path):
-        pid_file.write_text(str(os.getpid()))
-        time.sleep(60)
-        write_pid(path)
-
+    slow = functools.partial(slow_writer, pid_file)
     out_dir = tmp_path / "out"
     t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         with OutputSet(out_dir) as out:
             out.stage_later(["fig.png"], slow)
-            for _ in range(500):                 # until the child runs
-                if pid_file.exists() and pid_file.read_text():
-                    break
-                time.sleep(0.01)
+            wait_for_child(pid_file)             # until the child runs
             raise KeyboardInterrupt
     assert time.monotonic() - t0 < 30             # (not a timing check: the child sleeps 60 s)
     with pytest.raises(ProcessLookupError):
@@ -138,12 +145,7 @@ def test_solve_writes_the_same_bytes_with_and_without_the_child(tmp_path, monkey
 @fork_only
 def test_an_interrupt_while_waiting_stops_the_child(tmp_path):
     pid_file = tmp_path / "pid"
-
-    def slow(path):
-        pid_file.write_text(str(os.getpid()))
-        time.sleep(60)
-        write_pid(path)
-
+    slow = functools.partial(slow_writer, pid_file)
     out_dir = tmp_path / "out"
     with pytest.raises(KeyboardInterrupt):
         with OutputSet(out_dir) as out:
@@ -159,10 +161,7 @@ def test_an_interrupt_while_waiting_stops_the_child(tmp_path):
                 return real_join(timeout)
 
             proc.join = join
-            for _ in range(500):                 # until the child runs
-                if pid_file.exists() and pid_file.read_text():
-                    break
-                time.sleep(0.01)
+            wait_for_child(pid_file)             # until the child runs
             out.publish()
     with pytest.raises(ProcessLookupError):
         os.kill(int(pid_file.read_text()), 0)
