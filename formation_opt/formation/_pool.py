@@ -34,6 +34,7 @@ def _init(problem, options, key) -> None:
 
 
 def _solve(key, x0, par) -> dict:
+    from ..core import SQP_STATUS, Status
     from ._nlp import build_nlp, raw_answer
 
     nlps = _WORKER["nlps"]
@@ -45,7 +46,7 @@ def _solve(key, x0, par) -> dict:
         # the SQP pass; any status but a success goes to IPOPT here, on the worker (the caller
         # verifies a success and redoes it with IPOPT if the formation fails verification)
         raw = raw_answer(nlp.sqp(**kw), nlp.sqp.stats(), "sqpmethod")
-        if raw["return_status"] == "Solve_Succeeded":
+        if SQP_STATUS.get(raw["return_status"]) is Status.OPTIMAL:
             return {**raw, "pid": os.getpid()}
     return {**raw_answer(nlp.cold(**kw), nlp.cold.stats(), "ipopt"), "pid": os.getpid()}
 

@@ -62,8 +62,8 @@ class SolverOptions:
         milliseconds at these sizes); once ``time_limit_s`` is spent it is skipped.
     sqp_max_n : int
         Largest team solved SQP-first with ``nlp_solver="auto"`` (8: up to here the best of
-        the multistart equalled IPOPT's in every measured case; at n = 10 and 12 it was up to
-        0.05 % higher in 4 of 6 cases).
+        the multistart equalled IPOPT's in every measured case but one, 4e-5 higher at n = 8;
+        at n = 10 and 12 it was up to 0.05 % higher in 4 of 6 cases).
     sqp_max_iter : int
         Iteration cap of the SQP pass (a start that needs more goes to IPOPT).
     safe_pairs : {"auto", "active", "all"}

@@ -160,12 +160,9 @@ class FormationSolver(StartsMixin, RowsMixin):
         """The SQP pass: its answer if the SQP succeeded and it passes verification, else None."""
         solver = self.nlp.sqp
         sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
-        raw = raw_answer(sol, solver.stats(), "sqpmethod")
-        if SQP_STATUS.get(raw["return_status"]) is not Status.OPTIMAL:
-            return None                    # (any other status, known or not: IPOPT decides)
-        att = self._attempt(raw, par, origin)
+        att = self._attempt(raw_answer(sol, solver.stats(), "sqpmethod"), par, origin)
         att.x0 = np.asarray(x0, float)
-        return att if att.good else None
+        return att if att.good else None   # (any other status, known or not: IPOPT decides)
 
     def _run_ipopt(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
         solver = self.nlp.warm if which == "warm" else self.nlp.cold
@@ -178,8 +175,6 @@ class FormationSolver(StartsMixin, RowsMixin):
         """An attempt from a solver's raw answer (in-process or from a pool worker), verified."""
         backend = raw["return_status"]
         solver = raw.get("solver", "ipopt")
-        if solver == "ipopt" and self.on_solve is not None:   # (an SQP answer that is not
-            self.on_solve()                                   # kept is redone by IPOPT)
         if solver == "ipopt":
             status = map_status(IPOPT_STATUS, backend, "IPOPT")
         else:   # (not a result of its own: an unlisted status only sends the start to IPOPT)
@@ -190,8 +185,8 @@ class FormationSolver(StartsMixin, RowsMixin):
         if status.success:
             att.physics = self._physics(att.x, par)
             att.verification = att.physics.verification
-        if solver != "ipopt" and att.good and self.on_solve is not None:
-            self.on_solve()
+        if self.on_solve is not None and (solver == "ipopt" or att.good):
+            self.on_solve()   # once per start: an SQP answer that is not kept is redone by IPOPT
         return att
 
     def _run_cold_many(self, x0s, par, origin: str) -> list[_Attempt]:

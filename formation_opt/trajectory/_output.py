@@ -782,7 +782,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     if plot:
         pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
         out.stage_later(FIGURES, functools.partial(_figures, traj, pl))
-    t_fig = time.perf_counter() - t_fig
+    figures_s = time.perf_counter() - t_fig
     for name, frames in (("trajectory.csv", (_trajectory_frame(traj, tc, smp)
                                              for tc, smp in samples())),
                          ("payload_trajectory.csv", (_payload_frame(tc, smp)
@@ -821,5 +821,5 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
         waypoint_times_s=[float(x) for x in traj.waypoint_times], n_continuation_solves=n_solves,
         shape=opts.shape, rate_hz=opts.rate_hz,
         timings_s={**traj.timings, "checking": t1 - t0, "writing": t2 - t1,
-                   "writing_figures": t_fig},
+                   "writing_figures": figures_s},
         dynamic=dyn, trajectory=traj, **met)
