@@ -13,6 +13,11 @@ same equations) and the same starts (the deterministic splayed pattern plus rand
 Reported: wall time of the multistart (sum over starts), best verified cost, rows. Every x is
 judged by ``verify_formation`` against ALL pairs. Also the default warm path at n = 3.
 
+Ratios against SLSQP (``sq/act``, and the finite-difference line) compare the two from the same
+given starts: SLSQP is handed the starts, so the active path's time there leaves out its own
+start generation (the spread starts of a large team, measured around ``_multistart_starts``;
+column ``(old)``: against the whole solve, as reported before 2026-12-16, late evening).
+
     python bench/bench_scale.py                 # ~10 min
     python bench/bench_scale.py --sizes 3 6 10  # quick
 """
@@ -72,6 +77,15 @@ def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None
         its.append(f"{which} {att.iterations}")
         return att
     sol._run = counted
+    gen = {"s": 0.0}
+    make_starts = sol._multistart_starts
+
+    def timed_starts(*args, **kw):   # the start generation, which SLSQP is given for free
+        t0 = time.perf_counter()
+        out = make_starts(*args, **kw)
+        gen["s"] += time.perf_counter() - t0
+        return out
+    sol._multistart_starts = timed_starts
     c = time.process_time()
     t = time.perf_counter()
     r = sol.solve(POS, R0, starts=k, rng=np.random.default_rng(seed))
@@ -80,6 +94,7 @@ def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None
     ok = bool(r.success) and r.x is not None
     cost = judge(system, POS, R0, r.x)[1] if ok else float("nan")
     return {"time_s": dt, "cpu_s": cpu, "iterations": its, "build_s": build,
+            "starts_s": gen["s"], "solve_s": dt - gen["s"],
             "verified": ok and judge(system, POS, R0, r.x)[0],
             "cost_w": cost, "safe_rows": sol.n_safe_rows, "n_nlps_built": len(sol._nlps),
             "n_starts": r.n_starts, "iterations_kept": r.n_iterations,
@@ -89,7 +104,9 @@ def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None
 def slsqp(system, k: int, seed: int, exact: bool = True) -> dict:
     sol = fo.FormationSolver(system, fo.SolverOptions(safe_pairs="all"))  # only for its starts
     rng = np.random.default_rng(seed)
+    t = time.perf_counter()
     x0s = [sol.multistart_start(i, rng, POS, R0) for i in range(k)]
+    starts_s = time.perf_counter() - t
     t = time.perf_counter()
     sl = SlsqpExact(system) if exact else SlsqpFormation(system)
     build = time.perf_counter() - t
@@ -98,7 +115,7 @@ def slsqp(system, k: int, seed: int, exact: bool = True) -> dict:
     dt = time.perf_counter() - t
     js = [judge(system, POS, R0, r.x) for r in res]
     good = [c for ok, c, _ in js if ok]
-    return {"time_s": dt, "build_s": build, "verified": bool(good),
+    return {"time_s": dt, "build_s": build, "starts_s": starts_s, "verified": bool(good),
             "cost_w": float(min(good)) if good else float("nan"),
             "n_verified": len(good), "iterations": [r.nit for r in res]}
 
@@ -167,14 +184,15 @@ def main(argv=None) -> int:
     kw = {} if a.sqp_max_n is None else {"sqp_max_n": a.sqp_max_n}
     rows = []
     print(f"{'n':>4} {'k':>2} | {'active s':>9} {'cost W':>11} {'rows':>5} | {'all s':>8} "
-          f"{'cost W':>11} {'rows':>5} | {'SLSQPx s':>9} {'cost W':>11} | all/act  sq/act", flush=True)
+          f"{'cost W':>11} {'rows':>5} | {'SLSQPx s':>9} {'cost W':>11} | all/act  sq/act  (old)", flush=True)
     for n in a.sizes:
         s = no_clearance(make_system(n, layout=a.layout))
         k = starts_for(n)
         act = ours(s, "auto", k, a.seed, a.time_limit, **kw)
         if a.detail:
             print(f"     active path: constructor {act['build_s']:.3f} s, solve CPU "
-                  f"{act['cpu_s']:.3f} s, {act['n_nlps_built']} NLPs built, IPOPT iterations "
+                  f"{act['cpu_s']:.3f} s (start generation {act['starts_s']:.3f} s), "
+                  f"{act['n_nlps_built']} NLPs built, IPOPT iterations "
                   f"{act['iterations']}", flush=True)
         ipo = None
         if fo.SolverOptions(**kw).sqp_first(n):    # today's IPOPT-only path, same starts
@@ -200,17 +218,21 @@ def main(argv=None) -> int:
                "slsqp_fd": fd}
         if fd:
             print(f"     SLSQP finite differences: {fd['time_s']:.3f} s, {fd['cost_w']:.4f} W, "
-                  f"{fd['time_s'] / act['time_s']:.1f}x the active path", flush=True)
+                  f"{fd['time_s'] / act['solve_s']:.1f}x the active path ("
+                  f"{fd['time_s'] / act['time_s']:.1f}x its whole solve)", flush=True)
         rows.append(row)
 
         def f(r, key, fmt):
             return format(r[key], fmt) if r else "-"
         r_all = full["time_s"] / act["time_s"] if full else float("nan")
-        r_sq = sq["time_s"] / act["time_s"] if sq else float("nan")
+        # sq/act: both solvers from the same given starts (the active path's time without its
+        # start generation, which SLSQP is handed); (old): against the whole solve
+        r_sq = sq["time_s"] / act["solve_s"] if sq else float("nan")
+        r_old = sq["time_s"] / act["time_s"] if sq else float("nan")
         print(f"{n:>4} {k:>2} | {act['time_s']:>9.3f} {act['cost_w']:>11.4f} {act['safe_rows']:>5} | "
               f"{f(full, 'time_s', '8.3f'):>8} {f(full, 'cost_w', '11.4f'):>11} "
               f"{f(full, 'safe_rows', '5d'):>5} | {f(sq, 'time_s', '9.3f'):>9} "
-              f"{f(sq, 'cost_w', '11.4f'):>11} | {r_all:6.2f} {r_sq:6.2f}", flush=True)
+              f"{f(sq, 'cost_w', '11.4f'):>11} | {r_all:6.2f} {r_sq:6.2f} {r_old:6.2f}", flush=True)
     w = {} if a.no_warm else warm_n3(40)
     print("warm path n = 3:", {k: round(v, 3) for k, v in w.items()}, flush=True)
     pl = [pool(n, k, a.seed) for n, k in ((10, 32), (50, 8))] if a.pool else []

@@ -56,14 +56,21 @@ class SolverOptions:
         dense QPs by DAQP, at most ``sqp_max_iter`` iterations); its answer is kept only when
         the SQP reports success **and** the formation passes the independent verification,
         otherwise IPOPT solves the same start as before. For these small NLPs an SQP
-        iteration costs about a fifth of an IPOPT one and the answers are the same
-        (docs/performance.md, "SQP first"). Larger teams, and ``"ipopt"``, use IPOPT only.
+        iteration costs about a fifth of an IPOPT one (docs/performance.md, "SQP first";
+        how the answers compare: ``sqp_max_n``). Larger teams, and ``"ipopt"``, use IPOPT
+        only.
         The SQP pass has no wall-time limit of its own (``sqp_max_iter`` bounds it: a few
         milliseconds at these sizes); once ``time_limit_s`` is spent it is skipped.
     sqp_max_n : int
-        Largest team solved SQP-first with ``nlp_solver="auto"`` (8: up to here the best of
-        the multistart equalled IPOPT's in every measured case but one, 4e-5 higher at n = 8;
-        at n = 10 and 12 it was up to 0.05 % higher in 4 of 6 cases).
+        Largest team solved SQP-first with ``nlp_solver="auto"`` (12, the largest team with
+        random starts, ``large_team``). Measured on 64 cold multistarts at n = 9-12 (random
+        payload tilts, docs/performance.md, "SQP first up to n = 12"): the best cost equals
+        SLSQP's from the same starts in 60 (at most 0.02 % higher in the other 4); against
+        IPOPT alone it is higher in 24, lower in 16 and equal in 24, by at most 0.08 %,
+        +0.001 % on average; the warm path along a tilted path follows the same formations as
+        IPOPT's at n = 10 and 12. Above 12 (the
+        spread starts) the SQP's cold answers are higher than IPOPT's more often (n = 20: 5 of
+        8, up to 0.15 %) and its warm solves are no faster.
     sqp_max_iter : int
         Iteration cap of the SQP pass (a start that needs more goes to IPOPT).
     safe_pairs : {"auto", "active", "all"}
@@ -124,7 +131,7 @@ class SolverOptions:
     same_cost_rtol: float = 1e-6
     ipopt: dict = field(default_factory=dict)
     nlp_solver: str = "auto"
-    sqp_max_n: int = 8
+    sqp_max_n: int = 12
     sqp_max_iter: int = 100
     safe_pairs: str = "auto"
     large_team: int = 12
