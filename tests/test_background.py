@@ -43,9 +43,11 @@ def child_writes_nothing(path):
 
 
 def slow_writer(pid_file, path):
-    """Says its pid, then takes a minute (the tests stop it long before)."""
+    """Says its pid, then takes a minute (the tests stop it long before); a child that is not
+    stopped leaves ``<pid_file>.finished`` behind."""
     pid_file.write_text(str(os.getpid()))
     time.sleep(60)
+    pid_file.with_suffix(".finished").write_text("not stopped")
     write_pid(path)
 
 
@@ -103,15 +105,14 @@ def test_an_abandoned_run_stops_its_child(tmp_path):
     pid_file = tmp_path / "pid"
     slow = functools.partial(slow_writer, pid_file)
     out_dir = tmp_path / "out"
-    t0 = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         with OutputSet(out_dir) as out:
             out.stage_later(["fig.png"], slow)
             wait_for_child(pid_file)             # until the child runs
             raise KeyboardInterrupt
-    assert time.monotonic() - t0 < 30             # (not a timing check: the child sleeps 60 s)
     with pytest.raises(ProcessLookupError):
-        os.kill(int(pid_file.read_text()), 0)     # terminated and reaped
+        os.kill(int(pid_file.read_text()), 0)     # gone and reaped ...
+    assert not pid_file.with_suffix(".finished").exists()   # ... stopped, not waited for
     assert not out_dir.exists()                   # created by the run, left as it was
 
 
