@@ -15,6 +15,11 @@ from ._pairrows import safe_distance_block
 from ._problem import FormationProblem, SolverOptions
 
 _EPS_THRUST = 1e-12  # keeps ||mu||^1.5 twice differentiable at mu = 0 (never reached in hover)
+# teams above this size get IPOPT's adaptive barrier update (docs/performance.md, "The barrier
+# update of mid-size teams"): from the spread starts it found equal or lower minima at n = 40
+# and 50, while at n = 13-20 the monotone default was 1.1-2.0x faster and lower in 18 of 40
+# cases (higher in 6)
+ADAPTIVE_MU_ABOVE_N = 20
 
 
 @dataclass(frozen=True)
@@ -252,9 +257,7 @@ def _compile(problem, options, x, par, cost, g, lbg, ubg, groups, derivs) -> Com
             "ipopt.tol": options.tol, "ipopt.max_iter": options.max_iter,
             "ipopt.constr_viol_tol": 1e-9, "ipopt.acceptable_tol": 1e-6,
             "ipopt.acceptable_iter": 10, "error_on_fail": False}
-    if n > options.large_team:
-        # large teams: the adaptive barrier update (measured at n = 30 and 50 from the spread
-        # starts: equal or lower minima than the monotone default, bench/bench_scale.py)
+    if n > ADAPTIVE_MU_ABOVE_N:
         base["ipopt.mu_strategy"] = "adaptive"
     if options.time_limit_s is not None:
         base["ipopt.max_wall_time"] = float(options.time_limit_s)

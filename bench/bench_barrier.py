@@ -1,0 +1,90 @@
+"""IPOPT's barrier update for large teams: monotone (the default) against adaptive, same starts.
+
+For each team size ``n`` (``bench_formation.make_system`` ring, cable clearance off) and
+``--cases`` payload rotations (case 0 level, then seeded random tilts up to 0.25 rad per
+axis), the spread starts are computed once and handed to two solvers that differ only in
+``SolverOptions(ipopt={"mu_strategy": ...})``. Reported: the CPU time of the solves (start
+generation left out) and the best verified cost (``bench_formation.judge``, all pairs),
+counted as monotone higher / lower than adaptive (relative 1e-6). The product uses the
+adaptive update above ``formation._nlp.ADAPTIVE_MU_ABOVE_N``.
+
+    python bench/bench_barrier.py --sizes 13 14 16 18 20 24 30 40 50     # ~3 min
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from bench_formation import judge, make_system  # noqa: E402
+from bench_scale import POS, no_clearance  # noqa: E402
+
+import formation_opt as fo  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+STRATEGIES = ("adaptive", "monotone")
+
+
+def run_size(n: int, cases: int, starts: int) -> dict:
+    s = no_clearance(make_system(n))
+    rr = np.random.default_rng(123)
+    rots = [np.eye(3)] + [fo.rpy_to_matrix(rr.uniform(-0.25, 0.25, 3)) for _ in range(cases - 1)]
+    x0s = {}
+    out = {}
+    for mu in STRATEGIES:
+        cpu, costs = 0.0, []
+        for c, R in enumerate(rots):
+            sol = fo.FormationSolver(s, fo.SolverOptions(seed=0, ipopt={"mu_strategy": mu}))
+            if c not in x0s:
+                x0s[c] = sol._multistart_starts(starts, np.random.default_rng(c), POS, R)
+            sol._multistart_starts = lambda *a, _x=x0s[c], **k: _x   # the same given starts
+            t = time.process_time()
+            r = sol.solve(POS, R, starts=starts, rng=np.random.default_rng(c))
+            cpu += time.process_time() - t
+            costs.append(judge(s, POS, R, r.x)[1] if r.success else float("nan"))
+        out[mu] = {"cpu_s": cpu, "costs": costs}
+    d = (np.array(out["monotone"]["costs"]) - out["adaptive"]["costs"]) / np.array(
+        out["adaptive"]["costs"])
+    out.update(n=n, monotone_higher=int(np.sum(d > 1e-6)), monotone_lower=int(np.sum(d < -1e-6)),
+               mean_rel=float(np.nanmean(d)), max_rel=float(np.nanmax(d)),
+               min_rel=float(np.nanmin(d)),
+               speedup=out["adaptive"]["cpu_s"] / out["monotone"]["cpu_s"])
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[13, 14, 16, 18, 20, 24, 30, 40, 50])
+    ap.add_argument("--cases", type=int, default=8)
+    ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "barrier.json"))
+    a = ap.parse_args(argv)
+    rows = []
+    print(" n | adaptive CPU s | monotone CPU s | adaptive/monotone | monotone higher / lower | "
+          "mean rel | max | min", flush=True)
+    for n in a.sizes:
+        r = run_size(n, a.cases, a.starts)
+        rows.append(r)
+        print(f"{n:>2} | {r['adaptive']['cpu_s']:14.3f} | {r['monotone']['cpu_s']:14.3f} | "
+              f"{r['speedup']:17.2f} | {r['monotone_higher']:>7} / {r['monotone_lower']:<7} | "
+              f"{r['mean_rel']:+.1e} | {r['max_rel']:+.1e} | {r['min_rel']:+.1e}", flush=True)
+    out = Path(a.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rows, indent=1))
+    print("wrote", out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
