@@ -30,6 +30,7 @@ from ..model import System, attachment_points
 SPREAD_MARGIN = 1.05
 SPREAD_PAIR_FACTOR = 2.0  # pairs closer than this times d_ij in a spread start get a row
 _RHO = (10.0, 100.0, 1e3, 1e4)
+SPREAD_SKIN_M = 0.1   # skin of the near-pair list (_NearPairs)
 
 
 def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7,
@@ -38,20 +39,22 @@ def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7
     f, g = fg(x)
     S: list[np.ndarray] = []
     Y: list[np.ndarray] = []
+    YS: list[float] = []                  # y . s of each stored pair, computed once
     for _ in range(maxiter):
-        d = -g.copy()
+        d = -g
         alphas = []
-        for s, y in zip(reversed(S), reversed(Y)):
-            a = np.dot(s, d) / np.dot(y, s)
+        for s, y, ys in zip(reversed(S), reversed(Y), reversed(YS)):
+            a = np.dot(s, d) / ys
             alphas.append(a)
             d -= a * y
-        d *= (np.dot(S[-1], Y[-1]) / np.dot(Y[-1], Y[-1])) if S else 0.1 / max(np.max(np.abs(g)), 1e-12)
-        for (s, y), a in zip(zip(S, Y), reversed(alphas)):
-            d += (a - np.dot(y, d) / np.dot(y, s)) * s
+        d *= (YS[-1] / np.dot(Y[-1], Y[-1])) if S else 0.1 / max(np.max(np.abs(g)), 1e-12)
+        for s, y, ys, a in zip(S, Y, YS, reversed(alphas)):
+            d += (a - np.dot(y, d) / ys) * s
         gd = float(np.dot(g, d))
         if gd >= 0:                       # not a descent direction: restart from the gradient
             S.clear()
             Y.clear()
+            YS.clear()
             d = -g * 0.1 / max(np.max(np.abs(g)), 1e-12)
             gd = float(np.dot(g, d))
         t = 1.0
@@ -62,17 +65,52 @@ def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7
                 break
             t *= 0.5
         s, y = xn - x, gn - g
-        if np.dot(s, y) > 1e-14:
+        ys = np.dot(s, y)
+        if ys > 1e-14:
             S.append(s)
             Y.append(y)
+            YS.append(ys)
             if len(S) > memory:
                 S.pop(0)
                 Y.pop(0)
+                YS.pop(0)
         small = abs(f - fn) <= ftol * max(1.0, abs(f))
         x, f, g = xn, fn, gn
         if small or np.max(np.abs(g)) < gtol:
             break
     return x
+
+
+class _NearPairs:
+    """The pairs that can have a positive violation near the drone positions ``q_ref``.
+
+    A pair farther apart than ``D + 2 skin`` at ``q_ref`` stays farther apart than ``D``
+    while no drone has moved ``skin`` from ``q_ref``, so its penalty term and gradient are
+    exactly zero: only the others are evaluated (a Verlet list). The list is rebuilt from
+    all pairs whenever a drone has moved farther.
+    """
+
+    def __init__(self, iu, ju, D, n, skin_m: float):
+        self.iu, self.ju, self.D, self.n = iu, ju, D, n
+        self.reach2 = (D + 2.0 * skin_m) ** 2
+        self.move2 = (0.99 * skin_m) ** 2    # (a margin for the rounding of the distances)
+        self.q_ref = None
+        self.n_rebuilds = 0
+
+    def update(self, q: np.ndarray) -> None:
+        if self.q_ref is not None:
+            dq = q - self.q_ref
+            if np.max(np.einsum("ij,ij->i", dq, dq)) < self.move2:
+                return
+        dq = q[self.iu] - q[self.ju]
+        k = np.flatnonzero(np.einsum("ij,ij->i", dq, dq) < self.reach2)
+        self.q_ref = q.copy()
+        self.n_rebuilds += 1
+        self.k, self.i, self.j, self.Dk = k, self.iu[k], self.ju[k], self.D[k]
+        # flat (drone, coordinate) indices: one bincount sums all three coordinates, in the
+        # same order (pair by pair) as a bincount per coordinate
+        self.i3 = (3 * self.i[:, None] + np.arange(3)).ravel()
+        self.j3 = (3 * self.j[:, None] + np.arange(3)).ravel()
 
 
 def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
@@ -103,25 +141,34 @@ def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
     else:
         iu = ju = np.zeros(0, int)
     D = margin * system.constraints.safe_distance_m[iu, ju]
+    perp = np.column_stack([-arm[:, 1], arm[:, 0]])
 
     def geometry(h):
         s = 1.0 / np.sqrt(1.0 + np.sum(h * h, axis=1))
         u = np.column_stack([h * s[:, None], s])
         return s, u, p + L[:, None] * u
 
+    near = _NearPairs(iu, ju, D, n, SPREAD_SKIN_M)
+    viol_all = np.zeros(len(iu))
+
     def fg_for(rho):
         def fg(z):
             h = z.reshape(n, 2)
-            s, u, q = geometry(h)
-            f = float(np.sum(h * h))
+            hh = h * h
+            s = 1.0 / np.sqrt(1.0 + np.sum(hh, axis=1))
+            u = np.column_stack([h * s[:, None], s])
+            q = p + L[:, None] * u
+            f = float(np.sum(hh))
             gh = 2.0 * h
-            dq = q[iu] - q[ju]
+            near.update(q)
+            dq = q[near.i] - q[near.j]
             dist = np.sqrt(np.einsum("ij,ij->i", dq, dq)) + 1e-12
-            viol = np.maximum(D - dist, 0.0)
-            f += rho * float(np.dot(viol, viol))
-            gp = (-2.0 * rho * viol / dist)[:, None] * dq
-            gq = np.column_stack([np.bincount(iu, gp[:, k], n) - np.bincount(ju, gp[:, k], n)
-                                  for k in range(3)])
+            viol = np.maximum(near.Dk - dist, 0.0)
+            viol_all[near.k] = viol      # the others are exactly 0 (see _NearPairs)
+            f += rho * float(np.dot(viol_all, viol_all))
+            viol_all[near.k] = 0.0
+            gp = ((-2.0 * rho * viol / dist)[:, None] * dq).ravel()
+            gq = (np.bincount(near.i3, gp, 3 * n) - np.bincount(near.j3, gp, 3 * n)).reshape(n, 3)
             gu = gq * L[:, None]
             # through u(h): d(h s)/dh = s I - s^3 h h^T, d(s)/dh = -s^3 h^T
             hg = np.einsum("ij,ij->i", h, gu[:, :2])
@@ -130,7 +177,7 @@ def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
             tz = float(np.sum(arm[:, 0] * h[:, 1] - arm[:, 1] * h[:, 0]))  # torsion / w
             f += rho * (float(np.dot(fh, fh)) + tz * tz)
             gh += 2.0 * rho * fh[None, :]
-            gh += 2.0 * rho * tz * np.column_stack([-arm[:, 1], arm[:, 0]])
+            gh += 2.0 * rho * tz * perp
             return f, gh.ravel()
         return fg
 
