@@ -82,35 +82,53 @@ def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7
 
 
 class _NearPairs:
-    """The pairs that can have a positive violation near the drone positions ``q_ref``.
+    """The pairs that can have a positive violation near the current drone positions.
 
-    A pair farther apart than ``D + 2 skin`` at ``q_ref`` stays farther apart than ``D``
-    while no drone has moved ``skin`` from ``q_ref``, so its penalty term and gradient are
-    exactly zero: only the others are evaluated (a Verlet list). The list is rebuilt from
-    all pairs whenever a drone has moved farther.
+    A pair farther apart than ``D + 2 skin`` at reference positions stays farther apart than
+    ``D`` while no drone has moved ``skin`` from them, so its penalty term and its gradient
+    are exactly zero: only the others are evaluated (a Verlet list). Two levels: the *fine*
+    list (skin ``skin_m``) is rebuilt from the *coarse* one (skin ``COARSE * skin_m``) when a
+    drone has moved ``skin_m`` from the fine reference; the coarse list from all pairs when a
+    drone has moved ``(COARSE - 1) skin_m`` from the coarse reference (then every pair closer
+    than ``D + 2 skin_m`` now is in it). Both lists keep the order of the pairs, so every sum
+    over pairs adds the same nonzero terms in the same order as over all pairs.
     """
 
-    def __init__(self, iu, ju, D, n, skin_m: float):
-        self.iu, self.ju, self.D, self.n = iu, ju, D, n
-        self.reach2 = (D + 2.0 * skin_m) ** 2
-        self.move2 = (0.99 * skin_m) ** 2    # (a margin for the rounding of the distances)
-        self.q_ref = None
-        self.n_rebuilds = 0
+    COARSE = 4.0
+
+    def __init__(self, iu, ju, D, skin_m: float):
+        self.iu, self.ju, self.D = iu, ju, D
+        self._fine = ((D + 2.0 * skin_m) ** 2, (0.99 * skin_m) ** 2)
+        self._coarse = ((D + 2.0 * self.COARSE * skin_m) ** 2,
+                        (0.99 * (self.COARSE - 1.0) * skin_m) ** 2)
+        self._ref_f = self._ref_c = None
+        self.n_rebuilds = [0, 0]    # fine, coarse
+
+    @staticmethod
+    def _moved2(q, ref) -> float:
+        dq = q - ref
+        return float(np.max(np.einsum("ij,ij->i", dq, dq)))
 
     def update(self, q: np.ndarray) -> None:
-        if self.q_ref is not None:
-            dq = q - self.q_ref
-            if np.max(np.einsum("ij,ij->i", dq, dq)) < self.move2:
-                return
-        dq = q[self.iu] - q[self.ju]
-        k = np.flatnonzero(np.einsum("ij,ij->i", dq, dq) < self.reach2)
-        self.q_ref = q.copy()
-        self.n_rebuilds += 1
+        """Make ``i, j, Dk, k`` (the near pairs, their indices in all pairs) valid at ``q``."""
+        if self._ref_f is not None and self._moved2(q, self._ref_f) < self._fine[1]:
+            return
+        if self._ref_c is None or self._moved2(q, self._ref_c) >= self._coarse[1]:
+            dq = q[self.iu] - q[self.ju]
+            self._kc = np.flatnonzero(np.einsum("ij,ij->i", dq, dq) < self._coarse[0])
+            self._ref_c = q.copy()
+            self.n_rebuilds[1] += 1
+        kc = self._kc
+        dq = q[self.iu[kc]] - q[self.ju[kc]]
+        k = kc[np.einsum("ij,ij->i", dq, dq) < self._fine[0][kc]]
+        self._ref_f = q.copy()
+        self.n_rebuilds[0] += 1
+        n3 = np.arange(3)
         self.k, self.i, self.j, self.Dk = k, self.iu[k], self.ju[k], self.D[k]
         # flat (drone, coordinate) indices: one bincount sums all three coordinates, in the
-        # same order (pair by pair) as a bincount per coordinate
-        self.i3 = (3 * self.i[:, None] + np.arange(3)).ravel()
-        self.j3 = (3 * self.j[:, None] + np.arange(3)).ravel()
+        # same order (pair by pair) as one bincount per coordinate
+        self.i3 = (3 * self.i[:, None] + n3).ravel()
+        self.j3 = (3 * self.j[:, None] + n3).ravel()
 
 
 def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
@@ -148,7 +166,7 @@ def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
         u = np.column_stack([h * s[:, None], s])
         return s, u, p + L[:, None] * u
 
-    near = _NearPairs(iu, ju, D, n, SPREAD_SKIN_M)
+    near = _NearPairs(iu, ju, D, SPREAD_SKIN_M)
     viol_all = np.zeros(len(iu))
 
     def fg_for(rho):
