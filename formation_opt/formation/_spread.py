@@ -23,6 +23,8 @@ load on a shared machine cost 25 times the evaluations themselves.
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from ..model import System, attachment_points
@@ -131,6 +133,65 @@ class _NearPairs:
         self.j3 = (3 * self.j[:, None] + n3).ravel()
 
 
+class _Penalty:
+    """The penalty surrogate of the module docstring at one payload pose, with its gradient.
+
+    ``fg(z, rho)`` -> ``(f, grad)`` over the slopes ``z = h.ravel()`` (shape (2 n,)); pairs
+    far from violating their kept distance ``D = margin d_ij`` are skipped (:class:`_NearPairs`:
+    their terms are exactly zero), every other operation is the plain all-pairs formula's.
+    """
+
+    def __init__(self, system: System, position_m, rotation, pairs, margin: float = SPREAD_MARGIN,
+                 skin_m: float = SPREAD_SKIN_M):
+        self.n = system.n
+        self.p = attachment_points(system, position_m, rotation)
+        self.L = system.cable_lengths_m
+        self.arm = self.p[:, :2] - np.asarray(position_m, float)[None, :2]
+        self.perp = np.column_stack([-self.arm[:, 1], self.arm[:, 0]])
+        if pairs:
+            iu, ju = np.array(sorted(pairs), dtype=int).T
+        else:
+            iu = ju = np.zeros(0, int)
+        D = margin * system.constraints.safe_distance_m[iu, ju]
+        self.near = _NearPairs(iu, ju, D, skin_m)
+        self._viol = np.zeros(len(iu))
+
+    def positions(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(cos tilt (n,), drone positions q (n, 3))`` of the slopes ``z``."""
+        h = z.reshape(self.n, 2)
+        s = 1.0 / np.sqrt(1.0 + np.sum(h * h, axis=1))
+        return s, self.p + self.L[:, None] * np.column_stack([h * s[:, None], s])
+
+    def fg(self, z: np.ndarray, rho: float) -> tuple[float, np.ndarray]:
+        n, L, arm, near, viol_all = self.n, self.L, self.arm, self.near, self._viol
+        h = z.reshape(n, 2)
+        hh = h * h
+        s = 1.0 / np.sqrt(1.0 + np.sum(hh, axis=1))
+        u = np.column_stack([h * s[:, None], s])
+        q = self.p + L[:, None] * u
+        f = float(np.sum(hh))
+        gh = 2.0 * h
+        near.update(q)
+        dq = q[near.i] - q[near.j]
+        dist = np.sqrt(np.einsum("ij,ij->i", dq, dq)) + 1e-12
+        viol = np.maximum(near.Dk - dist, 0.0)
+        viol_all[near.k] = viol          # the others are exactly 0 (_NearPairs); the sum of
+        f += rho * float(np.dot(viol_all, viol_all))   # squares runs over all pairs, as ever
+        viol_all[near.k] = 0.0
+        gp = ((-2.0 * rho * viol / dist)[:, None] * dq).ravel()
+        gq = (np.bincount(near.i3, gp, 3 * n) - np.bincount(near.j3, gp, 3 * n)).reshape(n, 3)
+        gu = gq * L[:, None]
+        # through u(h): d(h s)/dh = s I - s^3 h h^T, d(s)/dh = -s^3 h^T
+        hg = np.einsum("ij,ij->i", h, gu[:, :2])
+        gh += s[:, None] * gu[:, :2] - (s ** 3 * (hg + gu[:, 2]))[:, None] * h
+        fh = h.sum(axis=0)                                  # horizontal force / w
+        tz = float(np.sum(arm[:, 0] * h[:, 1] - arm[:, 1] * h[:, 0]))  # torsion / w
+        f += rho * (float(np.dot(fh, fh)) + tz * tz)
+        gh += 2.0 * rho * fh[None, :]
+        gh += 2.0 * rho * tz * self.perp
+        return f, gh.ravel()
+
+
 def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
                  margin: float = SPREAD_MARGIN, maxiter: int = 200) -> np.ndarray:
     """Spread start ``x = [q (3n), T (n)]`` from initial horizontal slopes ``slopes0``.
@@ -149,60 +210,12 @@ def spread_start(system: System, position_m, rotation, slopes0, pairs, *,
     ndarray, shape (4 n,)
         Drone positions on their cable spheres and tensions ``w / cos(tilt)``.
     """
-    n = system.n
-    p = attachment_points(system, position_m, rotation)
-    L = system.cable_lengths_m
-    w = max(system.payload.mass_kg * system.gravity / n, 1e-3)
-    arm = p[:, :2] - np.asarray(position_m, float)[None, :2]
-    if pairs:
-        iu, ju = np.array(sorted(pairs), dtype=int).T
-    else:
-        iu = ju = np.zeros(0, int)
-    D = margin * system.constraints.safe_distance_m[iu, ju]
-    perp = np.column_stack([-arm[:, 1], arm[:, 0]])
-
-    def geometry(h):
-        s = 1.0 / np.sqrt(1.0 + np.sum(h * h, axis=1))
-        u = np.column_stack([h * s[:, None], s])
-        return s, u, p + L[:, None] * u
-
-    near = _NearPairs(iu, ju, D, SPREAD_SKIN_M)
-    viol_all = np.zeros(len(iu))
-
-    def fg_for(rho):
-        def fg(z):
-            h = z.reshape(n, 2)
-            hh = h * h
-            s = 1.0 / np.sqrt(1.0 + np.sum(hh, axis=1))
-            u = np.column_stack([h * s[:, None], s])
-            q = p + L[:, None] * u
-            f = float(np.sum(hh))
-            gh = 2.0 * h
-            near.update(q)
-            dq = q[near.i] - q[near.j]
-            dist = np.sqrt(np.einsum("ij,ij->i", dq, dq)) + 1e-12
-            viol = np.maximum(near.Dk - dist, 0.0)
-            viol_all[near.k] = viol      # the others are exactly 0 (see _NearPairs)
-            f += rho * float(np.dot(viol_all, viol_all))
-            viol_all[near.k] = 0.0
-            gp = ((-2.0 * rho * viol / dist)[:, None] * dq).ravel()
-            gq = (np.bincount(near.i3, gp, 3 * n) - np.bincount(near.j3, gp, 3 * n)).reshape(n, 3)
-            gu = gq * L[:, None]
-            # through u(h): d(h s)/dh = s I - s^3 h h^T, d(s)/dh = -s^3 h^T
-            hg = np.einsum("ij,ij->i", h, gu[:, :2])
-            gh += s[:, None] * gu[:, :2] - (s ** 3 * (hg + gu[:, 2]))[:, None] * h
-            fh = h.sum(axis=0)                                  # horizontal force / w
-            tz = float(np.sum(arm[:, 0] * h[:, 1] - arm[:, 1] * h[:, 0]))  # torsion / w
-            f += rho * (float(np.dot(fh, fh)) + tz * tz)
-            gh += 2.0 * rho * fh[None, :]
-            gh += 2.0 * rho * tz * perp
-            return f, gh.ravel()
-        return fg
-
+    pen = _Penalty(system, position_m, rotation, pairs, margin)
     z = np.asarray(slopes0, float).reshape(-1).copy()
     for rho in _RHO:
-        z = _lbfgs(fg_for(rho), z, maxiter)
-    s, u, q = geometry(z.reshape(n, 2))
+        z = _lbfgs(partial(pen.fg, rho=rho), z, maxiter)
+    s, q = pen.positions(z)
+    w = max(system.payload.mass_kg * system.gravity / system.n, 1e-3)
     T = np.maximum(w / s, system.constraints.min_tension_n)
     return np.concatenate([q.ravel(), T])
 
