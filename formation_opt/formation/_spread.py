@@ -46,12 +46,12 @@ def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7
         d = -g
         alphas = []
         for s, y, ys in zip(reversed(S), reversed(Y), reversed(YS)):
-            a = np.dot(s, d) / ys
+            a = s.dot(d) / ys
             alphas.append(a)
             d -= a * y
-        d *= (YS[-1] / np.dot(Y[-1], Y[-1])) if S else 0.1 / max(np.max(np.abs(g)), 1e-12)
+        d *= (YS[-1] / Y[-1].dot(Y[-1])) if S else 0.1 / max(np.max(np.abs(g)), 1e-12)
         for s, y, ys, a in zip(S, Y, YS, reversed(alphas)):
-            d += (a - np.dot(y, d) / ys) * s
+            d += (a - y.dot(d) / ys) * s
         gd = float(np.dot(g, d))
         if gd >= 0:                       # not a descent direction: restart from the gradient
             S.clear()
@@ -67,7 +67,7 @@ def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7
                 break
             t *= 0.5
         s, y = xn - x, gn - g
-        ys = np.dot(s, y)
+        ys = float(s.dot(y))
         if ys > 1e-14:
             S.append(s)
             Y.append(y)
@@ -148,6 +148,9 @@ class _Penalty:
         self.L = system.cable_lengths_m
         self.arm = self.p[:, :2] - np.asarray(position_m, float)[None, :2]
         self.perp = np.column_stack([-self.arm[:, 1], self.arm[:, 0]])
+        self.arm0, self.arm1 = self.arm[:, 0].copy(), self.arm[:, 1].copy()
+        self.L2 = self.L[:, None]
+        self._u = np.empty((self.n, 3))
         if pairs:
             iu, ju = np.array(sorted(pairs), dtype=int).T
         else:
@@ -163,30 +166,33 @@ class _Penalty:
         return s, self.p + self.L[:, None] * np.column_stack([h * s[:, None], s])
 
     def fg(self, z: np.ndarray, rho: float) -> tuple[float, np.ndarray]:
-        n, L, arm, near, viol_all = self.n, self.L, self.arm, self.near, self._viol
+        n, L, near, viol_all, u = self.n, self.L2, self.near, self._viol, self._u
         h = z.reshape(n, 2)
         hh = h * h
-        s = 1.0 / np.sqrt(1.0 + np.sum(hh, axis=1))
-        u = np.column_stack([h * s[:, None], s])
-        q = self.p + L[:, None] * u
-        f = float(np.sum(hh))
+        s = 1.0 / np.sqrt(1.0 + hh.sum(axis=1))
+        sc = s[:, None]
+        np.multiply(h, sc, out=u[:, :2])
+        u[:, 2] = s
+        q = self.p + L * u
+        f = float(hh.sum())
         gh = 2.0 * h
         near.update(q)
         dq = q[near.i] - q[near.j]
         dist = np.sqrt(np.einsum("ij,ij->i", dq, dq)) + 1e-12
         viol = np.maximum(near.Dk - dist, 0.0)
         viol_all[near.k] = viol          # the others are exactly 0 (_NearPairs); the sum of
-        f += rho * float(np.dot(viol_all, viol_all))   # squares runs over all pairs, as ever
+        f += rho * float(viol_all.dot(viol_all))   # squares runs over all pairs, as ever
         viol_all[near.k] = 0.0
         gp = ((-2.0 * rho * viol / dist)[:, None] * dq).ravel()
-        gq = (np.bincount(near.i3, gp, 3 * n) - np.bincount(near.j3, gp, 3 * n)).reshape(n, 3)
-        gu = gq * L[:, None]
+        gu = (np.bincount(near.i3, gp, 3 * n) - np.bincount(near.j3, gp, 3 * n)).reshape(n, 3)
+        gu *= L
+        gu2 = gu[:, :2]
         # through u(h): d(h s)/dh = s I - s^3 h h^T, d(s)/dh = -s^3 h^T
-        hg = np.einsum("ij,ij->i", h, gu[:, :2])
-        gh += s[:, None] * gu[:, :2] - (s ** 3 * (hg + gu[:, 2]))[:, None] * h
+        hg = np.einsum("ij,ij->i", h, gu2)
+        gh += sc * gu2 - (s ** 3 * (hg + gu[:, 2]))[:, None] * h
         fh = h.sum(axis=0)                                  # horizontal force / w
-        tz = float(np.sum(arm[:, 0] * h[:, 1] - arm[:, 1] * h[:, 0]))  # torsion / w
-        f += rho * (float(np.dot(fh, fh)) + tz * tz)
+        tz = float((self.arm0 * h[:, 1] - self.arm1 * h[:, 0]).sum())   # torsion / w
+        f += rho * (float(fh.dot(fh)) + tz * tz)
         gh += 2.0 * rho * fh[None, :]
         gh += 2.0 * rho * tz * self.perp
         return f, gh.ravel()
