@@ -78,7 +78,7 @@ def _lbfgs(fg, x0: np.ndarray, maxiter: int, memory: int = 8, gtol: float = 1e-7
                 YS.pop(0)
         small = abs(f - fn) <= ftol * max(1.0, abs(f))
         x, f, g = xn, fn, gn
-        if small or np.max(np.abs(g)) < gtol:
+        if small or np.abs(g).max() < gtol:
             break
     return x
 
@@ -109,7 +109,7 @@ class _NearPairs:
     @staticmethod
     def _moved2(q, ref) -> float:
         dq = q - ref
-        return float(np.max(np.einsum("ij,ij->i", dq, dq)))
+        return float(np.einsum("ij,ij->i", dq, dq).max())
 
     def update(self, q: np.ndarray) -> None:
         """Make ``i, j, Dk, k`` (the near pairs, their indices in all pairs) valid at ``q``."""
