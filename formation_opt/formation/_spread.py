@@ -19,6 +19,17 @@ a small margin. Only pairs that can come close at all (``reach``) enter the pena
 The minimiser is a small L-BFGS with Armijo backtracking written with element-wise numpy
 operations: scipy's L-BFGS-B calls a threaded BLAS for its tiny dense products, which under
 load on a shared machine cost 25 times the evaluations themselves.
+
+Cost. About a thousand evaluations per start; each skips the pairs that are far from their
+kept distance (:class:`_NearPairs`, a two-level Verlet list: exactly zero terms); with fewer
+numpy calls a start is about 3 times cheaper for 100-200 drones on a ring, 1.3-2 times for fewer
+or spaced drones. Every floating-point operation that
+reaches the result is the plain all-pairs formula's, so the starts are bit for bit those of the
+all-pairs code. This matters more than it seems: the iteration amplifies rounding (a relative
+change of 1e-15 in the initial slopes moves a start of 16 drones by up to 1e-2 m, of 100 drones
+by metres, and so the downstream formation), so a reordered sum or a compiled evaluation
+(tried: CasADi SX functions, 3-5 times faster up to 30 drones) gives other starts, and other
+local optima, than today's; see ``docs/performance.md``, "Spread starts compiled".
 """
 
 from __future__ import annotations
