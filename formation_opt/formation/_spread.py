@@ -29,7 +29,7 @@ all-pairs code. This matters more than it seems: the iteration amplifies roundin
 change of 1e-15 in the initial slopes moves a start of 16 drones by up to 1e-2 m, of 100 drones
 by metres, and so the downstream formation), so a reordered sum or a compiled evaluation
 (tried: CasADi SX functions, 3-5 times faster up to 30 drones) gives other starts, and other
-local optima, than today's; see ``docs/performance.md``, "Spread starts compiled".
+local optima, than today's; see ``docs/performance.md``, "Spread starts: a near-pair list".
 """
 
 from __future__ import annotations
