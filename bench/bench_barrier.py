@@ -1,14 +1,16 @@
-"""IPOPT's barrier update for large teams: monotone (the default) against adaptive, same starts.
+"""IPOPT's barrier update for large teams: monotone against adaptive, same starts.
 
 For each team size ``n`` (``bench_formation.make_system`` ring, cable clearance off) and
 ``--cases`` payload rotations (case 0 level, then seeded random tilts up to 0.25 rad per
 axis), the spread starts are computed once and handed to two solvers that differ only in
 ``SolverOptions(ipopt={"mu_strategy": ...})``. Reported: the CPU time of the solves (start
-generation left out) and the best verified cost (``bench_formation.judge``, all pairs),
-counted as monotone higher / lower than adaptive (relative 1e-6). The product uses the
-adaptive update above ``formation._nlp.ADAPTIVE_MU_ABOVE_N``.
+generation left out; the two variants interleaved case by case) and the best verified cost
+(``bench_formation.judge``, all pairs; unverified answers are counted, not compared), counted
+as monotone higher / lower than adaptive (relative 1e-6). ``--warm`` also times warm solves
+along a tilted path. The product uses the adaptive update for cold solves above
+``formation._nlp.ADAPTIVE_MU_ABOVE_N`` and for warm solves above ``large_team``.
 
-    python bench/bench_barrier.py --sizes 13 14 16 18 20 24 30 40 50     # ~3 min
+    python bench/bench_barrier.py --sizes 13 14 16 18 20 24 30 40 50 --warm    # ~4 min
 """
 
 from __future__ import annotations
@@ -40,26 +42,51 @@ def run_size(n: int, cases: int, starts: int) -> dict:
     s = no_clearance(make_system(n))
     rr = np.random.default_rng(123)
     rots = [np.eye(3)] + [fo.rpy_to_matrix(rr.uniform(-0.25, 0.25, 3)) for _ in range(cases - 1)]
-    x0s = {}
-    out = {}
-    for mu in STRATEGIES:
-        cpu, costs = 0.0, []
-        for c, R in enumerate(rots):
+    out = {mu: {"cpu_s": 0.0, "costs": []} for mu in STRATEGIES}
+    for c, R in enumerate(rots):
+        x0s = None
+        for mu in STRATEGIES:          # interleaved: both variants see the same machine load
             sol = fo.FormationSolver(s, fo.SolverOptions(seed=0, ipopt={"mu_strategy": mu}))
-            if c not in x0s:
-                x0s[c] = sol._multistart_starts(starts, np.random.default_rng(c), POS, R)
-            sol._multistart_starts = lambda *a, _x=x0s[c], **k: _x   # the same given starts
+            if x0s is None:
+                x0s = sol._multistart_starts(starts, np.random.default_rng(c), POS, R)
+            sol._multistart_starts = lambda *a, _x=x0s, **k: _x   # the same given starts
             t = time.process_time()
             r = sol.solve(POS, R, starts=starts, rng=np.random.default_rng(c))
-            cpu += time.process_time() - t
-            costs.append(judge(s, POS, R, r.x)[1] if r.success else float("nan"))
-        out[mu] = {"cpu_s": cpu, "costs": costs}
-    d = (np.array(out["monotone"]["costs"]) - out["adaptive"]["costs"]) / np.array(
-        out["adaptive"]["costs"])
+            out[mu]["cpu_s"] += time.process_time() - t
+            ok, cost, _ = judge(s, POS, R, r.x) if r.success else (False, float("nan"), None)
+            out[mu]["costs"].append(cost if ok else float("nan"))
+    a, m = (np.array(out[k]["costs"]) for k in STRATEGIES)
+    d = (m - a) / a
     out.update(n=n, monotone_higher=int(np.sum(d > 1e-6)), monotone_lower=int(np.sum(d < -1e-6)),
-               mean_rel=float(np.nanmean(d)), max_rel=float(np.nanmax(d)),
-               min_rel=float(np.nanmin(d)),
+               unverified={k: int(np.sum(np.isnan(out[k]["costs"]))) for k in STRATEGIES},
+               mean_rel=float(np.nanmean(d)) if np.isfinite(d).any() else float("nan"),
+               max_rel=float(np.nanmax(d)) if np.isfinite(d).any() else float("nan"),
+               min_rel=float(np.nanmin(d)) if np.isfinite(d).any() else float("nan"),
                speedup=out["adaptive"]["cpu_s"] / out["monotone"]["cpu_s"])
+    return out
+
+
+def warm_path(n: int) -> dict:
+    """Warm solves along a tilted 30-waypoint path (product defaults, clearance on), each
+    barrier update forced for cold and warm solves alike: median CPU ms and iterations."""
+    s = make_system(n)
+    out = {}
+    for mu in STRATEGIES:
+        sol = fo.FormationSolver(s, fo.SolverOptions(seed=0, ipopt={"mu_strategy": mu}))
+        a = sol.solve(POS)
+        ts, its, costs = [], [], []
+        for k in range(1, 30):
+            R = fo.rpy_to_matrix([0.01 * k, -0.005 * k, 0.02 * k])
+            t = time.process_time()
+            b = sol.solve(POS + np.array([0.02 * k, 0.0, 0.01 * k]), R, warm=a, refresh=0)
+            ts.append(time.process_time() - t)
+            its.append(b.n_iterations)
+            costs.append(b.cost_w if b.success else float("nan"))
+            a = b
+        out[mu] = {"median_ms": 1e3 * float(np.median(ts)),
+                   "median_iterations": float(np.median(its)), "costs": costs}
+    d = np.array(out["monotone"]["costs"]) / np.array(out["adaptive"]["costs"]) - 1.0
+    out["max_abs_rel"] = float(np.nanmax(np.abs(d)))
     return out
 
 
@@ -68,6 +95,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[13, 14, 16, 18, 20, 24, 30, 40, 50])
     ap.add_argument("--cases", type=int, default=8)
     ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--warm", action="store_true", help="also the warm path at each size")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "barrier.json"))
     a = ap.parse_args(argv)
     rows = []
@@ -78,7 +106,14 @@ def main(argv=None) -> int:
         rows.append(r)
         print(f"{n:>2} | {r['adaptive']['cpu_s']:14.3f} | {r['monotone']['cpu_s']:14.3f} | "
               f"{r['speedup']:17.2f} | {r['monotone_higher']:>7} / {r['monotone_lower']:<7} | "
-              f"{r['mean_rel']:+.1e} | {r['max_rel']:+.1e} | {r['min_rel']:+.1e}", flush=True)
+              f"{r['mean_rel']:+.1e} | {r['max_rel']:+.1e} | {r['min_rel']:+.1e} | unverified "
+              f"{r['unverified']}", flush=True)
+        if a.warm:
+            r["warm"] = w = warm_path(n)
+            print(f"    warm path: adaptive {w['adaptive']['median_ms']:.1f} ms "
+                  f"({w['adaptive']['median_iterations']:g} iterations), monotone "
+                  f"{w['monotone']['median_ms']:.1f} ms ({w['monotone']['median_iterations']:g}); "
+                  f"costs within {w['max_abs_rel']:.1e}", flush=True)
     out = Path(a.json)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(rows, indent=1))

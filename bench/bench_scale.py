@@ -17,6 +17,9 @@ Ratios against SLSQP (``sq/act``, and the finite-difference line) compare the tw
 given starts: SLSQP is handed the starts, so the active path's time there leaves out its own
 start generation (the spread starts of a large team, measured around ``_multistart_starts``;
 column ``(old)``: against the whole solve, as reported before 2026-12-16, late evening).
+``all/act`` leaves out both paths' start generation too. The active path's constructor (not
+timed, like every NLP build) prepares the two deterministic spread starts of the level payload;
+``--rpy`` solves at a tilted pose instead, where the solve computes them (``active s``).
 
     python bench/bench_scale.py                 # ~10 min
     python bench/bench_scale.py --sizes 3 6 10  # quick
@@ -179,8 +182,15 @@ def main(argv=None) -> int:
                          "builds and the IPOPT iterations of every run")
     ap.add_argument("--sqp-max-n", type=int, default=None,
                     help="SolverOptions.sqp_max_n of the active path (default: the solver's)")
+    ap.add_argument("--rpy", type=float, nargs=3, default=None, metavar=("ROLL", "PITCH", "YAW"),
+                    help="payload attitude in rad for every solve (default level). The active "
+                         "path's constructor prepares the two deterministic spread starts for "
+                         "the level payload only, so at a tilted pose its solve computes them")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
+    if a.rpy is not None:
+        global R0
+        R0 = fo.rpy_to_matrix(a.rpy)
     kw = {} if a.sqp_max_n is None else {"sqp_max_n": a.sqp_max_n}
     rows = []
     print(f"{'n':>4} {'k':>2} | {'active s':>9} {'cost W':>11} {'rows':>5} | {'all s':>8} "
@@ -190,9 +200,10 @@ def main(argv=None) -> int:
         k = starts_for(n)
         act = ours(s, "auto", k, a.seed, a.time_limit, **kw)
         if a.detail:
-            print(f"     active path: constructor {act['build_s']:.3f} s, solve CPU "
-                  f"{act['cpu_s']:.3f} s (start generation {act['starts_s']:.3f} s), "
-                  f"{act['n_nlps_built']} NLPs built, IPOPT iterations "
+            print(f"     active path: constructor {act['build_s']:.3f} s, solve wall "
+                  f"{act['time_s']:.3f} s (start generation {act['starts_s']:.3f} s; CPU "
+                  f"{act['cpu_s']:.3f} s), {act['n_nlps_built']} NLPs built, NLP iterations "
+                  f"(SQP or IPOPT) "
                   f"{act['iterations']}", flush=True)
         ipo = None
         if fo.SolverOptions(**kw).sqp_first(n):    # today's IPOPT-only path, same starts
@@ -200,6 +211,9 @@ def main(argv=None) -> int:
             print(f"     IPOPT only (nlp_solver='ipopt'): {ipo['time_s']:.3f} s, "
                   f"{ipo['cost_w']:.4f} W; {ipo['time_s'] / act['time_s']:.2f}x the active "
                   f"path (SQP first)", flush=True)
+        if act["n_starts"] < k:
+            print(f"     WARNING: the active path ran {act['n_starts']} of {k} starts (time "
+                  "limit): its ratios against SLSQP's k starts are not like for like", flush=True)
         if not act["verified"]:
             print(f"     active path: {act['status']}: {act['message']}", flush=True)
         full = ours(s, "all", k, a.seed, a.time_limit) if n <= a.all_max else None
@@ -224,7 +238,7 @@ def main(argv=None) -> int:
 
         def f(r, key, fmt):
             return format(r[key], fmt) if r else "-"
-        r_all = full["time_s"] / act["time_s"] if full else float("nan")
+        r_all = full["solve_s"] / act["solve_s"] if full else float("nan")   # starts left out
         # sq/act: both solvers from the same given starts (the active path's time without its
         # start generation, which SLSQP is handed); (old): against the whole solve
         r_sq = sq["time_s"] / act["solve_s"] if sq else float("nan")

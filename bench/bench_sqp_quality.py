@@ -12,11 +12,12 @@ of up to 0.25 rad about each axis, seeded), ``--starts`` starts:
 Every answer is judged by ``verify_formation`` against all pairs (``bench_formation.judge``);
 the cost is the best verified one. Counted per n: higher / lower / equal (relative 1e-6) for
 sqp against slsqp, ipopt against slsqp and sqp against ipopt, and the median time ratios (the
-solver's whole solve, including start generation, against SLSQP's solve from given starts).
+solver's whole solve, including start generation, against SLSQP's solve from given starts: for
+n > 12, whose starts are spread starts, this is not bench_scale.py's like-for-like ratio).
 ``--warm`` also follows a tilted 30-waypoint path warm (product defaults, clearance on) with
 both solvers and compares the costs waypoint by waypoint.
 
-    python bench/bench_sqp_quality.py --sizes 9 10 11 12 --cases 16      # ~4 min
+    python bench/bench_sqp_quality.py --sizes 9 10 11 12 --cases 16      # 0.5-4 min (load)
     python bench/bench_sqp_quality.py --sizes 14 16 20 --cases 8 --warm
 """
 
@@ -121,9 +122,11 @@ def main(argv=None) -> int:
             cs = [compare(r[x][0], r[y][0]) for r in rs]
             rel = [(r[x][0] - r[y][0]) / r[y][0] for r in rs
                    if np.isfinite(r[x][0]) and np.isfinite(r[y][0])]
+            nan = float("nan")
             summ[f"{x}_vs_{y}"] = {**{w: cs.count(w) for w in sorted(set(cs))},
-                                   "mean_rel": float(np.mean(rel)), "max_rel": float(np.max(rel)),
-                                   "min_rel": float(np.min(rel))}
+                                   "mean_rel": float(np.mean(rel)) if rel else nan,
+                                   "max_rel": float(np.max(rel)) if rel else nan,
+                                   "min_rel": float(np.min(rel)) if rel else nan}
             print(f"  n = {n}: {x} against {y}: {summ[f'{x}_vs_{y}']}", flush=True)
         for x in ("sqp", "ipopt"):
             summ[f"slsqp_over_{x}_median"] = float(np.median([r["slsqp"][1] / r[x][1] for r in rs]))

@@ -15,10 +15,10 @@ from ._pairrows import safe_distance_block
 from ._problem import FormationProblem, SolverOptions
 
 _EPS_THRUST = 1e-12  # keeps ||mu||^1.5 twice differentiable at mu = 0 (never reached in hover)
-# teams above this size get IPOPT's adaptive barrier update (docs/performance.md, "The barrier
-# update of mid-size teams"): from the spread starts it found equal or lower minima at n = 40
-# and 50, while at n = 13-20 the monotone default was 1.1-2.0x faster and lower in 18 of 40
-# cases (higher in 6)
+# cold solves of teams above this size get IPOPT's adaptive barrier update (docs/performance.md,
+# "The barrier update of mid-size teams"): from the spread starts it found lower minima more
+# often at n = 40 and 50, while at n = 13-20 the monotone default was 1.1-2.0x faster and lower
+# in 18 of 40 cases (higher in 6). Warm solves use it from large_team on.
 ADAPTIVE_MU_ABOVE_N = 20
 
 
@@ -257,13 +257,18 @@ def _compile(problem, options, x, par, cost, g, lbg, ubg, groups, derivs) -> Com
             "ipopt.tol": options.tol, "ipopt.max_iter": options.max_iter,
             "ipopt.constr_viol_tol": 1e-9, "ipopt.acceptable_tol": 1e-6,
             "ipopt.acceptable_iter": 10, "error_on_fail": False}
-    if n > ADAPTIVE_MU_ABOVE_N:
-        base["ipopt.mu_strategy"] = "adaptive"
     if options.time_limit_s is not None:
         base["ipopt.max_wall_time"] = float(options.time_limit_s)
-    base.update({f"ipopt.{k}": v for k, v in options.ipopt.items()})
-    base.update(derivs)
     warm_opts = dict(base)
+    if n > ADAPTIVE_MU_ABOVE_N:
+        base["ipopt.mu_strategy"] = "adaptive"
+    if n > options.large_team:
+        # warm solves of large teams: adaptive from n = 13 (2 IPOPT iterations instead of 4
+        # at n = 14-20, the same formations; docs/performance.md, "The barrier update ...")
+        warm_opts["ipopt.mu_strategy"] = "adaptive"
+    for opts in (base, warm_opts):
+        opts.update({f"ipopt.{k}": v for k, v in options.ipopt.items()})
+        opts.update(derivs)
     warm_opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9,
                       "ipopt.warm_start_mult_bound_push": 1e-9})

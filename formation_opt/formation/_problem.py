@@ -69,8 +69,8 @@ class SolverOptions:
         IPOPT alone it is higher in 24, lower in 16 and equal in 24, by at most 0.08 %,
         +0.001 % on average; the warm path along a tilted path follows the same formations as
         IPOPT's at n = 10 and 12. Above 12 (the
-        spread starts) the SQP's cold answers are higher than IPOPT's more often (n = 20: 5 of
-        8, up to 0.15 %) and its warm solves are no faster.
+        spread starts) the SQP's cold answers are higher than IPOPT's more often (n = 16: 6 of
+        8, n = 20: 5 of 8, up to 0.15 %) and its warm solves are slower.
     sqp_max_iter : int
         Iteration cap of the SQP pass (a start that needs more goes to IPOPT).
     safe_pairs : {"auto", "active", "all"}
