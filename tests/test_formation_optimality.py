@@ -1,4 +1,5 @@
-"""Optimality of IPOPT's formations checked by other methods, written out here in numpy.
+"""Optimality of the solver's formations (IPOPT, or SQP first for 9-12 drones) checked by
+other methods, written out here in numpy.
 
 The formation problem (thesis eq. 8.3, signs corrected; ``docs/model.md``) is restated from the
 YAML dictionary with analytic first derivatives, x = [q_1..q_n, T_1..T_n]:
@@ -175,23 +176,50 @@ class Problem:
         return bool(np.abs(self.h(x)).max() < tol and self.g(x).min() > -tol)
 
 
+def ring_spec(n: int) -> dict:
+    """``n`` drones on a ring payload (cables 1.0-1.5 m, 0.7 m apart at least), no cable
+    clearance rows: a team solved SQP first (9-12 drones) whose safe distances bind."""
+    ang = 2 * np.pi * np.arange(n) / n
+    radius = 0.3 * np.sqrt(n / 4.0)
+    return {
+        "name": f"ring of {n}",
+        "drones": [{"name": f"d{i + 1}", "mass": 0.6, "cable_length": float(length),
+                    "max_thrust": 30.0, "power_coeff": 1.0}
+                   for i, length in enumerate(np.linspace(1.0, 1.5, n))],
+        "payload": {"mass": 0.25 * n,
+                    "attachments": [[float(radius * np.cos(a)), float(radius * np.sin(a)), 0.0]
+                                    for a in ang]},
+        "constraints": {"safe_distance": 0.7, "cable_clearance": 0.0, "rotor_radius": 0.0},
+        "controller": {"model": "integral"},
+        "mission": {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.0],
+                                   "rpy_deg": [4.0, -3.0, 10.0]}]},
+    }
+
+
 CASES = {
     "point_mass_ch8": ("point_mass_ch8.yaml", 0),
     "rigid_plate_4 waypoint 2": ("rigid_plate_4.yaml", 2),
+    "ring of 10 (SQP first)": (10, 0),
 }
 
 
 @pytest.fixture(scope="module", params=list(CASES))
 def case(request):
     name, k = CASES[request.param]
-    spec = yaml.safe_load(open(DATA / name))
+    if isinstance(name, int):
+        spec = ring_spec(name)
+        system = fo.system_from_dict(spec, source="<test ring>")
+    else:
+        spec = yaml.safe_load(open(DATA / name))
+        system = fo.load_system(DATA / name)
     wp = spec["mission"]["waypoints"][k]
     R = hp.rot_rpy(wp.get("rpy_deg", [0, 0, 0]))
-    system = fo.load_system(DATA / name)
     solver = fo.FormationSolver(system, fo.SolverOptions(seed=0))
     starts, seed = 8, 11
     res = solver.solve(wp["position"], R, starts=starts, rng=np.random.default_rng(seed))
     assert res.success, res.message
+    if isinstance(name, int):
+        assert res.nlp_solver == "sqpmethod"     # the case covers the SQP-first path
     # the very initial points the solve drew, in order
     rng = np.random.default_rng(seed)
     x0s = [solver.random_start(rng, wp["position"], R) for _ in range(starts)]
@@ -220,7 +248,7 @@ def test_kkt_check_rejects_a_feasible_non_optimal_formation(case):
     prob, res, _ = case
     spec = copy.deepcopy(prob.spec)
     for i, d in enumerate(spec["drones"]):
-        d["power_coeff"] = [1.0, 3.0, 0.3, 2.0][i]
+        d["power_coeff"] = [1.0, 3.0, 0.3, 2.0][i % 4]
     other = Problem(spec, prob.qL, prob.R)
     x = np.concatenate([res.positions_m.ravel(), res.tensions_n])
     y = other.slsqp(x)
