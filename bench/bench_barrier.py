@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench_formation import judge, make_system  # noqa: E402
 from bench_scale import POS, no_clearance  # noqa: E402
+from bench_sqp_quality import tilted_path  # noqa: E402
 
 import formation_opt as fo  # noqa: E402
 
@@ -73,18 +74,9 @@ def warm_path(n: int) -> dict:
     out = {}
     for mu in STRATEGIES:
         sol = fo.FormationSolver(s, fo.SolverOptions(seed=0, ipopt={"mu_strategy": mu}))
-        a = sol.solve(POS)
-        ts, its, costs = [], [], []
-        for k in range(1, 30):
-            R = fo.rpy_to_matrix([0.01 * k, -0.005 * k, 0.02 * k])
-            t = time.process_time()
-            b = sol.solve(POS + np.array([0.02 * k, 0.0, 0.01 * k]), R, warm=a, refresh=0)
-            ts.append(time.process_time() - t)
-            its.append(b.n_iterations)
-            costs.append(b.cost_w if b.success else float("nan"))
-            a = b
-        out[mu] = {"median_ms": 1e3 * float(np.median(ts)),
-                   "median_iterations": float(np.median(its)), "costs": costs}
+        p = tilted_path(sol, time.process_time, refresh=0)
+        out[mu] = {"median_ms": 1e3 * float(np.median(p["times_s"])),
+                   "median_iterations": float(np.median(p["iterations"])), "costs": p["costs"]}
     d = np.array(out["monotone"]["costs"]) / np.array(out["adaptive"]["costs"]) - 1.0
     out["max_abs_rel"] = float(np.nanmax(np.abs(d)))
     return out

@@ -75,23 +75,34 @@ def compare(a: float, b: float) -> str:
     return "equal" if abs(d) < 1e-6 else ("higher" if d > 0 else "lower")
 
 
+def tilted_path(sol, clock=time.perf_counter, **solve_kw) -> dict:
+    """``sol`` cold at ``POS``, then warm along a tilted 29-step path (translation and
+    rotation growing each step): the cold cost, each step's cost (nan when it failed), time
+    (``clock``) and iterations, and whether every solve succeeded."""
+    a = sol.solve(POS)
+    out = {"cold_cost_w": a.cost_w, "costs": [], "times_s": [], "iterations": [],
+           "all_success": bool(a.success)}
+    for k in range(1, 30):
+        R = fo.rpy_to_matrix([0.01 * k, -0.005 * k, 0.02 * k])
+        t = clock()
+        b = sol.solve(POS + np.array([0.02 * k, 0.0, 0.01 * k]), R, warm=a, **solve_kw)
+        out["times_s"].append(clock() - t)
+        out["iterations"].append(b.n_iterations)
+        out["costs"].append(b.cost_w if b.success else float("nan"))
+        out["all_success"] &= bool(b.success)
+        a = b
+    return out
+
+
 def warm_path(n: int) -> dict:
     """Both solvers along the same tilted path, warm, product defaults (clearance on)."""
     s = make_system(n)
     out = {}
     for name, kw in (("ipopt", {"nlp_solver": "ipopt"}), ("sqp", {"sqp_max_n": 64})):
-        sol = fo.FormationSolver(s, fo.SolverOptions(seed=0, **kw))
-        a = sol.solve(POS)
-        costs, ts, ok = [a.cost_w], [], bool(a.success)
-        for k in range(1, 30):
-            R = fo.rpy_to_matrix([0.01 * k, -0.005 * k, 0.02 * k])
-            t = time.perf_counter()
-            b = sol.solve(POS + np.array([0.02 * k, 0.0, 0.01 * k]), R, warm=a)
-            ts.append(time.perf_counter() - t)
-            ok &= bool(b.success)
-            costs.append(b.cost_w)
-            a = b
-        out[name] = {"costs": costs, "median_ms": 1e3 * float(np.median(ts)), "all_success": ok}
+        p = tilted_path(fo.FormationSolver(s, fo.SolverOptions(seed=0, **kw)))
+        out[name] = {"costs": [p["cold_cost_w"]] + p["costs"],
+                     "median_ms": 1e3 * float(np.median(p["times_s"])),
+                     "all_success": p["all_success"]}
     d = (np.array(out["sqp"]["costs"]) - out["ipopt"]["costs"]) / np.array(out["ipopt"]["costs"])
     out["rel_diff_max"], out["rel_diff_min"] = float(d.max()), float(d.min())
     return out

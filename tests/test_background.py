@@ -51,6 +51,12 @@ def slow_writer(pid_file, path):
     write_pid(path)
 
 
+def slow_child(tmp_path):
+    """``(pid file, a slow_writer that says its pid there, an output folder not yet made)``."""
+    pid_file = tmp_path / "pid"
+    return pid_file, functools.partial(slow_writer, pid_file), tmp_path / "out"
+
+
 def wait_for_child(pid_file):
     for _ in range(500):
         if pid_file.exists() and pid_file.read_text():
@@ -102,9 +108,7 @@ def test_an_error_reaches_the_caller_and_nothing_is_published(tmp_path):
 
 @fork_only
 def test_an_abandoned_run_stops_its_child(tmp_path):
-    pid_file = tmp_path / "pid"
-    slow = functools.partial(slow_writer, pid_file)
-    out_dir = tmp_path / "out"
+    pid_file, slow, out_dir = slow_child(tmp_path)
     with pytest.raises(KeyboardInterrupt):
         with OutputSet(out_dir) as out:
             out.stage_later(["fig.png"], slow)
@@ -145,9 +149,7 @@ def test_solve_writes_the_same_bytes_with_and_without_the_child(tmp_path, monkey
 
 @fork_only
 def test_an_interrupt_while_waiting_stops_the_child(tmp_path):
-    pid_file = tmp_path / "pid"
-    slow = functools.partial(slow_writer, pid_file)
-    out_dir = tmp_path / "out"
+    pid_file, slow, out_dir = slow_child(tmp_path)
     with pytest.raises(KeyboardInterrupt):
         with OutputSet(out_dir) as out:
             out.stage_later(["fig.png"], slow)

@@ -158,21 +158,20 @@ class FormationSolver(StartsMixin, RowsMixin):
 
     def _run_sqp(self, x0, par, lam_g, lam_x, origin: str) -> _Attempt | None:
         """The SQP pass: its answer if the SQP succeeded and it passes verification, else None."""
-        solver = self.nlp.sqp
-        sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
-        att = self._attempt(raw_answer(sol, solver.stats(), "sqpmethod"), par, origin)
-        att.x0 = np.asarray(x0, float)
+        att = self._call(self.nlp.sqp, "sqpmethod", x0, par, lam_g, lam_x, origin)
         return att if att.good else None   # (any other status, known or not: IPOPT decides)
 
     def _run_ipopt(self, which: str, x0, par, lam_g=None, lam_x=None, origin: str = "") -> _Attempt:
         solver = self.nlp.warm if which == "warm" else self.nlp.cold
-        sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
-        att = self._attempt(raw_answer(sol, solver.stats(), "ipopt"), par, origin)
-        att.x0 = np.asarray(x0, float)
-        return att
+        return self._call(solver, "ipopt", x0, par, lam_g, lam_x, origin)
 
-    def _attempt(self, raw: dict, par, origin: str) -> _Attempt:
-        """An attempt from a solver's raw answer (in-process or from a pool worker), verified."""
+    def _call(self, solver, name: str, x0, par, lam_g, lam_x, origin: str) -> _Attempt:
+        sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
+        return self._attempt(raw_answer(sol, solver.stats(), name), par, origin, x0)
+
+    def _attempt(self, raw: dict, par, origin: str, x0=None) -> _Attempt:
+        """An attempt from a solver's raw answer (in-process or from a pool worker) for the
+        start ``x0``, verified."""
         backend = raw["return_status"]
         solver = raw.get("solver", "ipopt")
         if solver == "ipopt":
@@ -181,7 +180,8 @@ class FormationSolver(StartsMixin, RowsMixin):
             status = SQP_STATUS.get(backend, Status.NOT_CONVERGED)
         att = _Attempt(x=raw["x"], lam_g=raw["lam_g"], lam_x=raw["lam_x"], cost=raw["f"],
                        status=status, backend_status=backend, iterations=raw["iter_count"],
-                       verification=None, origin=origin, solver=solver)
+                       verification=None, origin=origin, solver=solver,
+                       x0=None if x0 is None else np.asarray(x0, float))
         if status.success:
             att.physics = self._physics(att.x, par)
             att.verification = att.physics.verification
@@ -202,9 +202,9 @@ class FormationSolver(StartsMixin, RowsMixin):
                 out.append(self._run("cold", x0, par, origin=origin))
             return out
         pool = self._get_pool(w)
-        out = [self._attempt(raw, par, origin) for raw in pool.map(self._rows_key(), x0s, par)]
+        out = [self._attempt(raw, par, origin, x0)
+               for raw, x0 in zip(pool.map(self._rows_key(), x0s, par), x0s)]
         for k, (a, x0) in enumerate(zip(out, x0s)):
-            a.x0 = np.asarray(x0, float)
             if a.solver != "ipopt" and not a.good:      # the SQP pass failed: IPOPT, here
                 out[k] = self._run_ipopt("cold", x0, par, origin=origin)
         return out

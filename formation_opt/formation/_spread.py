@@ -23,9 +23,8 @@ load on a shared machine cost 25 times the evaluations themselves.
 Cost. About a thousand evaluations per start; each skips the pairs that are far from their
 kept distance (:class:`_NearPairs`, a two-level Verlet list: exactly zero terms); with fewer
 numpy calls a start is about 3 times cheaper for 100-200 drones on a ring, 1.3-2 times for fewer
-or spaced drones. Every floating-point operation that
-reaches the result is the plain all-pairs formula's, so the starts are bit for bit those of the
-all-pairs code. This matters more than it seems: the iteration amplifies rounding (a relative
+or spaced drones. Every floating-point operation that reaches the result is the plain
+all-pairs formula's, so the starts are bit for bit those of the all-pairs code. This matters more than it seems: the iteration amplifies rounding (a relative
 change of 1e-15 in the initial slopes moves a start of 16 drones by up to 1e-2 m, of 100 drones
 by metres, and so the downstream formation), so a reordered sum or a compiled evaluation
 (tried: CasADi SX functions, 3-5 times faster up to 30 drones) gives other starts, and other
@@ -156,11 +155,10 @@ class _Penalty:
                  skin_m: float = SPREAD_SKIN_M):
         self.n = system.n
         self.p = attachment_points(system, position_m, rotation)
-        self.L = system.cable_lengths_m
-        self.arm = self.p[:, :2] - np.asarray(position_m, float)[None, :2]
-        self.perp = np.column_stack([-self.arm[:, 1], self.arm[:, 0]])
-        self.arm0, self.arm1 = self.arm[:, 0].copy(), self.arm[:, 1].copy()
-        self.L2 = self.L[:, None]
+        arm = self.p[:, :2] - np.asarray(position_m, float)[None, :2]
+        self.perp = np.column_stack([-arm[:, 1], arm[:, 0]])
+        self.arm0, self.arm1 = arm[:, 0].copy(), arm[:, 1].copy()
+        self.L2 = system.cable_lengths_m[:, None]
         self._u = np.empty((self.n, 3))
         if pairs:
             iu, ju = np.array(sorted(pairs), dtype=int).T
@@ -174,7 +172,7 @@ class _Penalty:
         """``(cos tilt (n,), drone positions q (n, 3))`` of the slopes ``z``."""
         h = z.reshape(self.n, 2)
         s = 1.0 / np.sqrt(1.0 + np.sum(h * h, axis=1))
-        return s, self.p + self.L[:, None] * np.column_stack([h * s[:, None], s])
+        return s, self.p + self.L2 * np.column_stack([h * s[:, None], s])
 
     def fg(self, z: np.ndarray, rho: float) -> tuple[float, np.ndarray]:
         n, L, near, viol_all, u = self.n, self.L2, self.near, self._viol, self._u
