@@ -1,16 +1,19 @@
 """IPOPT's barrier update for large teams: monotone against adaptive, same starts.
 
 For each team size ``n`` (``bench_formation.make_system`` ring, cable clearance off) and
-``--cases`` payload rotations (case 0 level, then seeded random tilts up to 0.25 rad per
-axis), the spread starts are computed once and handed to two solvers that differ only in
-``SolverOptions(ipopt={"mu_strategy": ...})``. Reported: the CPU time of the solves (start
-generation left out; the two variants interleaved case by case) and the best verified cost
-(``bench_formation.judge``, all pairs; unverified answers are counted, not compared), counted
-as monotone higher / lower than adaptive (relative 1e-6). ``--warm`` also times warm solves
-along a tilted path. The product uses the adaptive update for cold solves above
-``formation._nlp.ADAPTIVE_MU_ABOVE_N`` and for warm solves above ``large_team``.
+``--cases`` payload rotations (case 0 level, then seeded random attitudes within
+``--max-tilt-deg`` degrees, default 15, in roll, pitch and yaw; before 2026-12-17 they were
+0.25 degrees, meant as radians, see bench_sqp_quality.py), the spread starts are computed once
+and handed to two solvers that differ only in ``SolverOptions(ipopt={"mu_strategy": ...})``.
+Reported: the CPU time of the solves (start generation left out; the two variants interleaved
+case by case) and the best verified cost (``bench_formation.judge``, all pairs; unverified
+answers are counted, not compared), counted as monotone higher / lower than adaptive
+(relative 1e-6). ``--warm`` also times warm solves along a tilted path (the warm solver's
+barrier update forced, the cold one the product's). The product uses the adaptive update for
+cold solves above ``formation._nlp.ADAPTIVE_MU_ABOVE_N`` and for warm solves above
+``large_team``.
 
-    python bench/bench_barrier.py --sizes 13 14 16 18 20 24 30 40 50 --warm    # ~4 min
+    python bench/bench_barrier.py --sizes 13 14 16 18 20 24 30 40 50 --warm    # ~10 min
 """
 
 from __future__ import annotations
@@ -39,10 +42,10 @@ ROOT = Path(__file__).resolve().parent.parent
 STRATEGIES = ("adaptive", "monotone")
 
 
-def run_size(n: int, cases: int, starts: int) -> dict:
+def run_size(n: int, cases: int, starts: int, tilt_deg: float = 15.0) -> dict:
     s = no_clearance(make_system(n))
     rr = np.random.default_rng(123)
-    rots = [np.eye(3)] + [fo.rpy_to_matrix(rr.uniform(-0.25, 0.25, 3)) for _ in range(cases - 1)]
+    rots = [np.eye(3)] + [fo.rpy_to_matrix(rr.uniform(-tilt_deg, tilt_deg, 3)) for _ in range(cases - 1)]
     out = {mu: {"cpu_s": 0.0, "costs": []} for mu in STRATEGIES}
     for c, R in enumerate(rots):
         x0s = None
@@ -67,16 +70,43 @@ def run_size(n: int, cases: int, starts: int) -> dict:
     return out
 
 
+class _WarmBarrier:
+    """Stands in for ``casadi`` inside ``formation._nlp``: every warm IPOPT instance it builds
+    gets ``mu_strategy = self.mu`` (the cold ones keep the product's choice)."""
+
+    def __init__(self, real):
+        self.real, self.mu = real, None
+
+    def __getattr__(self, name):
+        return getattr(self.real, name)
+
+    def nlpsol(self, name, plugin, nlp, opts):
+        if name == "formation_warm" and self.mu is not None:
+            opts = {**opts, "ipopt.mu_strategy": self.mu}
+        return self.real.nlpsol(name, plugin, nlp, opts)
+
+
 def warm_path(n: int) -> dict:
-    """Warm solves along a tilted 30-waypoint path (product defaults, clearance on), each
-    barrier update forced for cold and warm solves alike: median CPU ms and iterations."""
+    """Warm solves along a tilted 30-waypoint path (product defaults, clearance on) with the
+    barrier update forced for the warm solves only, so that both variants start from the same
+    cold formation (until 2026-12-17 the cold solve was forced too, which compared two paths
+    from different formations): median CPU ms and iterations."""
+    import formation_opt.formation._nlp as nlp_module
+
     s = make_system(n)
     out = {}
-    for mu in STRATEGIES:
-        sol = fo.FormationSolver(s, fo.SolverOptions(seed=0, ipopt={"mu_strategy": mu}))
-        p = tilted_path(sol, time.process_time, refresh=0)
-        out[mu] = {"median_ms": 1e3 * float(np.median(p["times_s"])),
-                   "median_iterations": float(np.median(p["iterations"])), "costs": p["costs"]}
+    fake = _WarmBarrier(nlp_module.ca)
+    nlp_module.ca = fake
+    try:
+        for mu in STRATEGIES:
+            fake.mu = mu
+            sol = fo.FormationSolver(s, fo.SolverOptions(seed=0))
+            p = tilted_path(sol, time.process_time, refresh=0)
+            out[mu] = {"median_ms": 1e3 * float(np.median(p["times_s"])),
+                       "median_iterations": float(np.median(p["iterations"])),
+                       "costs": p["costs"]}
+    finally:
+        nlp_module.ca = fake.real
     d = np.array(out["monotone"]["costs"]) / np.array(out["adaptive"]["costs"]) - 1.0
     out["max_abs_rel"] = float(np.nanmax(np.abs(d)))
     return out
@@ -87,6 +117,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[13, 14, 16, 18, 20, 24, 30, 40, 50])
     ap.add_argument("--cases", type=int, default=8)
     ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--max-tilt-deg", type=float, default=15.0,
+                    help="random attitudes: roll, pitch and yaw uniform within +- this (degrees)")
     ap.add_argument("--warm", action="store_true", help="also the warm path at each size")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "barrier.json"))
     a = ap.parse_args(argv)
@@ -94,7 +126,7 @@ def main(argv=None) -> int:
     print(" n | adaptive CPU s | monotone CPU s | adaptive/monotone | monotone higher / lower | "
           "mean rel | max | min", flush=True)
     for n in a.sizes:
-        r = run_size(n, a.cases, a.starts)
+        r = run_size(n, a.cases, a.starts, a.max_tilt_deg)
         rows.append(r)
         print(f"{n:>2} | {r['adaptive']['cpu_s']:14.3f} | {r['monotone']['cpu_s']:14.3f} | "
               f"{r['speedup']:17.2f} | {r['monotone_higher']:>7} / {r['monotone_lower']:<7} | "

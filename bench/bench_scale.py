@@ -19,7 +19,8 @@ start generation (the spread starts of a large team, measured around ``_multista
 column ``(old)``: against the whole solve, as reported before 2026-12-16, late evening).
 ``all/act`` leaves out both paths' start generation too. The active path's constructor (not
 timed, like every NLP build) prepares the two deterministic spread starts of the level payload;
-``--rpy`` solves at a tilted pose instead, where the solve computes them (``active s``).
+``--rpy`` (degrees) solves at a tilted pose instead, where the solve carries them with the
+payload (``FormationSolver._deterministic_spreads``; before 2026-12-17 it computed them there).
 
     python bench/bench_scale.py                 # ~10 min
     python bench/bench_scale.py --sizes 3 6 10  # quick
@@ -183,9 +184,10 @@ def main(argv=None) -> int:
     ap.add_argument("--sqp-max-n", type=int, default=None,
                     help="SolverOptions.sqp_max_n of the active path (default: the solver's)")
     ap.add_argument("--rpy", type=float, nargs=3, default=None, metavar=("ROLL", "PITCH", "YAW"),
-                    help="payload attitude in rad for every solve (default level). The active "
-                         "path's constructor prepares the two deterministic spread starts for "
-                         "the level payload only, so at a tilted pose its solve computes them")
+                    help="payload attitude in degrees for every solve (default level). The "
+                         "active path's constructor prepares the two deterministic spread starts "
+                         "for the level payload; a tilted solve carries them with the payload "
+                         "(or computes them at its pose when a carried cable would point down)")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
     if a.rpy is not None:

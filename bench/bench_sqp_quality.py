@@ -1,8 +1,10 @@
 """SQP first against IPOPT alone and SLSQP-exact: best cost of the multistart, same starts.
 
 For each team size ``n`` (``bench_formation.make_system``, ring payload, cable clearance off as
-in ``bench_scale.py``) and ``--cases`` payload rotations (case 0 level, the others random tilts
-of up to 0.25 rad about each axis, seeded), ``--starts`` starts:
+in ``bench_scale.py``) and ``--cases`` payload rotations (case 0 level, the others random
+attitudes of up to ``--max-tilt-deg`` degrees (default 15) in roll, pitch and yaw, seeded;
+before 2026-12-17 they were 0.25 degrees: the numbers were meant as radians but
+``rpy_to_matrix`` takes degrees), ``--starts`` starts:
 
 * **sqp**: ``FormationSolver`` with SQP first forced on (``sqp_max_n=64``);
 * **ipopt**: the same solver with ``nlp_solver="ipopt"``;
@@ -77,13 +79,14 @@ def compare(a: float, b: float) -> str:
 
 def tilted_path(sol, clock=time.perf_counter, **solve_kw) -> dict:
     """``sol`` cold at ``POS``, then warm along a tilted 29-step path (translation and
-    rotation growing each step): the cold cost, each step's cost (nan when it failed), time
+    rotation growing each step, 0.5 degrees of roll, -0.25 of pitch and 1 of yaw per step, so
+    14.5 / -7.25 / 29 degrees at the end; before 2026-12-17 a hundredth of that, see above): the cold cost, each step's cost (nan when it failed), time
     (``clock``) and iterations, and whether every solve succeeded."""
     a = sol.solve(POS)
     out = {"cold_cost_w": a.cost_w, "costs": [], "times_s": [], "iterations": [],
            "all_success": bool(a.success)}
     for k in range(1, 30):
-        R = fo.rpy_to_matrix([0.01 * k, -0.005 * k, 0.02 * k])
+        R = fo.rpy_to_matrix([0.5 * k, -0.25 * k, 1.0 * k])   # degrees
         t = clock()
         b = sol.solve(POS + np.array([0.02 * k, 0.0, 0.01 * k]), R, warm=a, **solve_kw)
         out["times_s"].append(clock() - t)
@@ -113,6 +116,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[9, 10, 11, 12])
     ap.add_argument("--cases", type=int, default=16)
     ap.add_argument("--starts", type=int, default=4)
+    ap.add_argument("--max-tilt-deg", type=float, default=15.0,
+                    help="random attitudes: roll, pitch and yaw uniform within +- this (degrees)")
     ap.add_argument("--warm", action="store_true", help="also the warm path at each size")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "sqp_quality.json"))
     a = ap.parse_args(argv)
@@ -122,7 +127,7 @@ def main(argv=None) -> int:
         sl = SlsqpExact(s)
         rr = np.random.default_rng(123)
         for c in range(a.cases):
-            R = fo.rpy_to_matrix(rr.uniform(-0.25, 0.25, 3)) if c else np.eye(3)
+            R = fo.rpy_to_matrix(rr.uniform(-a.max_tilt_deg, a.max_tilt_deg, 3)) if c else np.eye(3)
             res = one_case(s, sl, R, a.starts, c)
             rows.append({"n": n, "case": c, **res})
             print(n, c, "  ".join(f"{k} {v[0]:.4f} W {1e3 * v[1]:.0f} ms" for k, v in res.items()),

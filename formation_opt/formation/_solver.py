@@ -72,7 +72,7 @@ class FormationSolver(StartsMixin, RowsMixin):
         self.reach_pairs: frozenset = frozenset()
         self._compared: tuple | None = None  # (position, rotation, warm solves since) of the
         # last comparison with fresh starts (the refresh policy, SolverOptions.refresh_every)
-        self._spreads: dict = {}   # deterministic spread starts per payload rotation
+        self._spreads: dict = {}   # deterministic spread starts per payload rotation (_spreads_at)
         self._deadline: float | None = None   # perf_counter() end of the current solve's budget
         self._limits: list[str] = []          # limits the current solve ran into (its message)
         self._progress: Progress | None = None  # the progress report of the current solve

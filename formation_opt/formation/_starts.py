@@ -14,6 +14,13 @@ from ._pool import resolve_workers
 from ._result import FormationResult
 from ._spread import outward_slopes, spread_start
 
+# the level payload's deterministic starts are carried to a pose whose payload tilt (the angle of
+# its z axis from the vertical) is at most CARRY_MAX_TILT_DEG, when every carried cable then still
+# points at least CARRY_MIN_ELEVATION_DEG above the horizontal (bench/bench_carry.py: at tilts up
+# to 10 degrees as low as the pose's own spread starts on average, above it more often higher)
+CARRY_MAX_TILT_DEG = 10.0
+CARRY_MIN_ELEVATION_DEG = 0.0
+
 
 class StartsMixin:
     """Start construction for :class:`FormationSolver`."""
@@ -62,19 +69,49 @@ class StartsMixin:
 
     def _deterministic_spreads(self, position_m, rotation) -> list[np.ndarray]:
         """The two deterministic spread starts (from the staggered pattern and from a mild
-        outward splay); computed once per payload rotation and moved with the position."""
+        outward splay), shape (4 n,) each.
+
+        They are computed once, for the level payload, and carried rigidly with the payload to
+        its pose (``q = q_L + R q_level``, tensions kept). A rigid motion keeps every pair's
+        distance, so the carried starts keep every pair apart and need no new safe-distance
+        rows, and they change continuously with the payload's rotation (spread starts computed
+        at each rotation did not: over six attitudes within 0.25 degrees of level the best of
+        two starts varied by up to 0.17 % in power at n = 50, carried by 0.006 %;
+        bench/bench_carry.py, docs/performance.md, "Deterministic starts carried with the
+        payload"). Above a payload tilt of ``CARRY_MAX_TILT_DEG``
+        (yaw does not count), or when a carried cable would point less than
+        ``CARRY_MIN_ELEVATION_DEG`` above the horizontal, a start is computed at the pose's
+        rotation instead (once per rotation).
+        """
         s = self.system
+        n = s.n
         R = np.asarray(rotation, float)
+        level = self._spreads_at(np.eye(3))
+        min_cz = np.sin(np.radians(CARRY_MIN_ELEVATION_DEG)) * s.cable_lengths_m
+        p_level = np.asarray(s.payload.attachments_m, float)
+        tilt_ok = R[2, 2] >= np.cos(np.radians(CARRY_MAX_TILT_DEG))
+        out = []
+        for k, x in enumerate(level):
+            c = (x[:3 * n].reshape(n, 3) - p_level) @ R.T       # the carried cables
+            if tilt_ok and np.all(c[:, 2] >= min_cz):
+                q = (x[:3 * n].reshape(n, 3) @ R.T).ravel()
+            else:
+                q = self._spreads_at(R)[k][:3 * n]
+            out.append(np.concatenate([q + np.tile(np.asarray(position_m, float), n), x[3 * n:]]))
+        return out
+
+    def _spreads_at(self, R: np.ndarray) -> list[np.ndarray]:
+        """The two deterministic spread starts computed at rotation ``R`` and position 0
+        (cached per rotation)."""
         key = np.round(R, 12).tobytes()
         if key not in self._spreads:
+            s = self.system
             z = np.zeros(3)
             p = attachment_points(s, z, R)
             c = pattern_start(s, z, R)[:3 * s.n].reshape(-1, 3) - p
             h0 = [c[:, :2] / np.maximum(c[:, 2:3], 1e-3), outward_slopes(s, z, R)]
             self._spreads[key] = [spread_start(s, z, R, h, self._spread_pairs()) for h in h0]
-        n = s.n
-        shift = np.concatenate([np.tile(np.asarray(position_m, float), n), np.zeros(n)])
-        return [x + shift for x in self._spreads[key]]
+        return self._spreads[key]
 
     def _spread_pairs(self):
         return self.reach_pairs if self.reach_pairs else reach_pairs(self.system)
@@ -87,6 +124,8 @@ class StartsMixin:
         Large teams: spread starts (``formation/_spread.py``): cables tilted just enough to keep
         every pair apart, found from the staggered pattern (``k = 0``), from a mild outward
         splay (``k = 1``) and from that splay with random slopes added (``k >= 2``, ``rng``).
+        The first two are the level payload's, carried with the payload
+        (:meth:`_deterministic_spreads`); the others are computed at the pose.
         """
         s = self.system
         if s.n <= self.options.large_team:
