@@ -45,7 +45,8 @@ STRATEGIES = ("adaptive", "monotone")
 def run_size(n: int, cases: int, starts: int, tilt_deg: float = 15.0) -> dict:
     s = no_clearance(make_system(n))
     rr = np.random.default_rng(123)
-    rots = [np.eye(3)] + [fo.rpy_to_matrix(rr.uniform(-tilt_deg, tilt_deg, 3)) for _ in range(cases - 1)]
+    rots = [np.eye(3)] + [fo.rpy_to_matrix(rr.uniform(-tilt_deg, tilt_deg, 3))
+                          for _ in range(cases - 1)]
     out = {mu: {"cpu_s": 0.0, "costs": []} for mu in STRATEGIES}
     for c, R in enumerate(rots):
         x0s = None

@@ -2,8 +2,10 @@
 against spread starts computed at the pose (issue 13, 2026-12-17).
 
 ``FormationSolver._deterministic_spreads`` now computes the two deterministic spread starts
-once, for the level payload, and carries them rigidly with the payload to its pose (falling
-back to the pose's own spread starts when a carried cable would point downward). Before, a
+once, for the level payload, and carries them rigidly with the payload to its pose when the
+payload is tilted at most ``CARRY_MAX_TILT_DEG`` (10; ``--carry-max-tilt-deg`` overrides it
+here, 90 carries at every tilt) and every carried cable still points up; otherwise it falls
+back to the pose's own spread starts. Before, a
 solve at any payload rotation other than the cached one computed them at that rotation. For
 each team size (``bench_formation.make_system`` ring, cable clearance off as in
 ``bench_scale.py``) and ``--cases`` seeded random attitudes within ``--tilt-deg`` degrees in
@@ -11,14 +13,15 @@ roll, pitch and yaw, both variants solve the same pose with the same seed and op
 interleaved case by case:
 
 * **at pose**: the former behaviour (the spread starts computed at the pose's rotation);
-* **carried**: the product's default.
+* **carried**: the product's default (with ``--carry-max-tilt-deg``, if given).
 
 Reported per size: the median CPU time of ``solve`` (start generation included: it is what
 the change saves, with the active-set rows the computed starts add), the best verified cost
 (``bench_formation.judge`` against all pairs) counted as carried lower / higher / equal
 (relative 1e-7), and the relative differences.
 
-    python bench/bench_carry.py --sizes 30 50 --cases 6 --tilt-deg 5 15     # ~2 min
+    python bench/bench_carry.py --sizes 30 50 --cases 6 --tilt-deg 5 15     # ~1 min
+    python bench/bench_carry.py --sizes 16 20 30 50 --tilt-deg 0.25 5 15 --carry-max-tilt-deg 90
 """
 
 from __future__ import annotations
@@ -75,8 +78,13 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=int, default=6)
     ap.add_argument("--starts", type=int, default=2)
     ap.add_argument("--tilt-deg", type=float, nargs="+", default=[5.0, 15.0])
+    ap.add_argument("--carry-max-tilt-deg", type=float, default=None,
+                    help="override formation._starts.CARRY_MAX_TILT_DEG for the carried variant")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "carry.json"))
     a = ap.parse_args(argv)
+    if a.carry_max_tilt_deg is not None:
+        from formation_opt.formation import _starts
+        _starts.CARRY_MAX_TILT_DEG = a.carry_max_tilt_deg
     rows = []
     print(" n | tilt deg | at pose CPU s | carried CPU s | ratio | carried lower / higher / equal"
           " | mean rel | min | max", flush=True)
@@ -84,8 +92,10 @@ def main(argv=None) -> int:
         s = no_clearance(make_system(n))
         for tilt in a.tilt_deg:
             rr = np.random.default_rng(7)
-            cases = [one_case(s, fo.rpy_to_matrix(rr.uniform(-tilt, tilt, 3)), c, a.starts)
-                     for c in range(a.cases)]
+            rots = [fo.rpy_to_matrix(rr.uniform(-tilt, tilt, 3)) for _ in range(a.cases)]
+            cases = [{**one_case(s, R, c, a.starts),
+                      "payload_tilt_deg": float(np.degrees(np.arccos(min(R[2, 2], 1.0))))}
+                     for c, R in enumerate(rots)]
             t0 = np.median([c["at_pose"]["cpu_s"] for c in cases])
             t1 = np.median([c["carried"]["cpu_s"] for c in cases])
             c0 = np.array([c["at_pose"]["cost_w"] for c in cases])
@@ -101,7 +111,8 @@ def main(argv=None) -> int:
                   f"{np.min(d):+.1e} | {np.max(d):+.1e}", flush=True)
     out = Path(a.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"argv": sys.argv[1:], "rows": rows}, indent=1))
+    out.write_text(json.dumps({"argv": sys.argv[1:], "load_average": os.getloadavg(),
+                               "rows": rows}, indent=1))
     print(f"wrote {out}")
     return 0
 

@@ -20,7 +20,8 @@ column ``(old)``: against the whole solve, as reported before 2026-12-16, late e
 ``all/act`` leaves out both paths' start generation too. The active path's constructor (not
 timed, like every NLP build) prepares the two deterministic spread starts of the level payload;
 ``--rpy`` (degrees) solves at a tilted pose instead, where the solve carries them with the
-payload (``FormationSolver._deterministic_spreads``; before 2026-12-17 it computed them there).
+payload up to a 10 degree tilt and computes them at the pose above it
+(``FormationSolver._deterministic_spreads``; before 2026-12-17 it computed them at every tilt).
 
     python bench/bench_scale.py                 # ~10 min
     python bench/bench_scale.py --sizes 3 6 10  # quick
@@ -186,8 +187,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rpy", type=float, nargs=3, default=None, metavar=("ROLL", "PITCH", "YAW"),
                     help="payload attitude in degrees for every solve (default level). The "
                          "active path's constructor prepares the two deterministic spread starts "
-                         "for the level payload; a tilted solve carries them with the payload "
-                         "(or computes them at its pose when a carried cable would point down)")
+                         "for the level payload; a solve tilted up to 10 degrees carries them "
+                         "with the payload, a steeper one computes them at its pose")
     ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "scale.json"))
     a = ap.parse_args(argv)
     if a.rpy is not None:

@@ -80,8 +80,9 @@ def compare(a: float, b: float) -> str:
 def tilted_path(sol, clock=time.perf_counter, **solve_kw) -> dict:
     """``sol`` cold at ``POS``, then warm along a tilted 29-step path (translation and
     rotation growing each step, 0.5 degrees of roll, -0.25 of pitch and 1 of yaw per step, so
-    14.5 / -7.25 / 29 degrees at the end; before 2026-12-17 a hundredth of that, see above): the cold cost, each step's cost (nan when it failed), time
-    (``clock``) and iterations, and whether every solve succeeded."""
+    14.5 / -7.25 / 29 degrees at the end; before 2026-12-17 a fiftieth of that, see above):
+    the cold cost, each step's cost (nan when it failed), time (``clock``) and iterations, and
+    whether every solve succeeded."""
     a = sol.solve(POS)
     out = {"cold_cost_w": a.cost_w, "costs": [], "times_s": [], "iterations": [],
            "all_success": bool(a.success)}

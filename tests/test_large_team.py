@@ -109,35 +109,48 @@ def test_spread_start_keeps_every_pair_apart_on_the_cable_spheres():
     assert r.success and min_gap(s, r.positions_m) > -1e-6
 
 
-def test_tilted_payload_carries_the_level_spread_starts_rigidly():
+def test_tilted_payload_carries_the_level_spread_starts_rigidly(monkeypatch):
     """At a tilted payload the two deterministic starts are the level payload's carried with
     it: every drone on its cable sphere about its tilted attachment, every pair at the same
-    distance as in the level start (a rigid motion; numpy here), so still apart. Above a 10
-    degree tilt, or at a steep one that would point a carried cable downward, they are computed
-    at the pose instead: every drone above its attachment there."""
+    distance as in the level start (a rigid motion; numpy here), so still apart, and tensions
+    of the weight share over the cosine of the carried cable's tilt. Above a 10 degree tilt,
+    or when a carried cable would point lower than the elevation bound (raised to 60 degrees
+    here, so that the 6 degree pose trips it), they are computed at the pose instead: every
+    drone above its attachment there."""
+    from formation_opt.formation import _starts
+
     s = random_team(24, seed=3)
-    sol = fo.FormationSolver(s)
     n, pos = s.n, np.array([0.5, -0.2, 1.0])
-    level = [x[:3 * n].reshape(n, 3) for x in
-             (sol.multistart_start(k, np.random.default_rng(0), np.zeros(3), np.eye(3))
-              for k in range(2))]
-    for rpy, carried in (([6.0, -4.0, 20.0], True), ([0.0, 0.0, 90.0], True),
-                          ([12.0, 0.0, 0.0], False), ([70.0, 0.0, 0.0], False)):
+    w = s.payload.mass_kg * s.gravity / n
+    L = s.cable_lengths_m
+
+    def starts(sol, R):
+        return [sol.multistart_start(k, np.random.default_rng(0), pos, R) for k in range(2)]
+
+    sol = fo.FormationSolver(s)
+    level = [x[:3 * n].reshape(n, 3) - pos for x in starts(sol, np.eye(3))]
+    for rpy, carried, min_elevation_deg in (([6.0, -4.0, 20.0], True, 0.0),
+                                             ([0.0, 0.0, 90.0], True, 0.0),
+                                             ([12.0, 0.0, 0.0], False, 0.0),
+                                             ([70.0, 0.0, 0.0], False, 0.0),
+                                             ([6.0, -4.0, 20.0], False, 60.0)):
+        monkeypatch.setattr(_starts, "CARRY_MIN_ELEVATION_DEG", min_elevation_deg)
+        fresh = fo.FormationSolver(s)
         R = fo.rpy_to_matrix(rpy)
         p = pos + np.asarray(s.payload.attachments_m) @ R.T
-        for k in range(2):
-            q = sol.multistart_start(k, np.random.default_rng(0), pos, R)[:3 * n].reshape(n, 3)
-            assert np.allclose(np.linalg.norm(q - p, axis=1), s.cable_lengths_m, atol=1e-12)
+        for k, x in enumerate(starts(fresh, R)):
+            q, T = x[:3 * n].reshape(n, 3), x[3 * n:]
+            assert np.allclose(np.linalg.norm(q - p, axis=1), L, atol=1e-12)
             pair = np.linalg.norm(q[:, None] - q[None], axis=2)
             pair0 = np.linalg.norm(level[k][:, None] - level[k][None], axis=2)
             assert np.allclose(pair, pair0, atol=1e-9) == carried
             if carried:
                 assert np.allclose(q - pos, level[k] @ R.T, atol=1e-12)
+                assert np.allclose(T, w * L / (q - p)[:, 2], rtol=1e-9)
             else:
                 assert np.all(q[:, 2] > p[:, 2])
             assert min_gap(s, q) > -0.01 * 0.6
-    R = fo.rpy_to_matrix([6.0, -4.0, 20.0])
-    r = sol.solve(pos, R, starts=2)
+    r = sol.solve(pos, fo.rpy_to_matrix([6.0, -4.0, 20.0]), starts=2)
     assert r.success and min_gap(s, r.positions_m) > -1e-6
 
 

@@ -86,8 +86,8 @@ class FormationSolver(StartsMixin, RowsMixin):
             else:
                 self.safe_pairs = near_pairs(system, self.reach_pairs)
                 # rows for every pair close in the two deterministic spread starts (level
-                # payload; translation does not change them), so that their solves need no
-                # growth round
+                # payload; carried to a pose tilted up to 10 degrees they keep every pair's
+                # distance), so that their solves need no growth round
                 for x0 in self._deterministic_spreads(np.zeros(3), np.eye(3)):
                     self.safe_pairs |= close_left_out(system, x0[:3 * system.n].reshape(-1, 3),
                                                       self.safe_pairs, self.reach_pairs,

@@ -72,32 +72,38 @@ class StartsMixin:
         outward splay), shape (4 n,) each.
 
         They are computed once, for the level payload, and carried rigidly with the payload to
-        its pose (``q = q_L + R q_level``, tensions kept). A rigid motion keeps every pair's
-        distance, so the carried starts keep every pair apart and need no new safe-distance
-        rows, and they change continuously with the payload's rotation (spread starts computed
-        at each rotation did not: over six attitudes within 0.25 degrees of level the best of
-        two starts varied by up to 0.17 % in power at n = 50, carried by 0.006 %;
-        bench/bench_carry.py, docs/performance.md, "Deterministic starts carried with the
-        payload"). Above a payload tilt of ``CARRY_MAX_TILT_DEG``
-        (yaw does not count), or when a carried cable would point less than
-        ``CARRY_MIN_ELEVATION_DEG`` above the horizontal, a start is computed at the pose's
-        rotation instead (once per rotation).
+        its pose (``q = q_L + R q_level``; tensions ``w / cos(tilt)`` of the carried cables, as
+        in :func:`~formation_opt.formation._spread.spread_start`). A rigid motion keeps every
+        pair's distance, so the carried starts keep every pair apart and need no new
+        safe-distance rows, and up to the tilt bound below they change continuously with the
+        payload's rotation (spread starts computed at each rotation did not: over six attitudes
+        within 0.25 degrees of level the best of two starts varied by up to 0.17 % in power at
+        n = 50, carried by 0.006 %; bench/bench_carry.py, docs/performance.md, "Deterministic
+        starts carried with the payload"). Above a payload tilt of ``CARRY_MAX_TILT_DEG`` (the
+        angle of its z axis from the vertical; yaw does not count), or when a carried cable
+        would point less than ``CARRY_MIN_ELEVATION_DEG`` above the horizontal, a start is
+        computed at the pose's rotation instead (once per rotation): the starts jump there.
         """
         s = self.system
         n = s.n
         R = np.asarray(rotation, float)
-        level = self._spreads_at(np.eye(3))
-        min_cz = np.sin(np.radians(CARRY_MIN_ELEVATION_DEG)) * s.cable_lengths_m
+        shift = np.tile(np.asarray(position_m, float), n)
+        if R[2, 2] < np.cos(np.radians(CARRY_MAX_TILT_DEG)):
+            return [np.concatenate([x[:3 * n] + shift, x[3 * n:]]) for x in self._spreads_at(R)]
+        L = s.cable_lengths_m
         p_level = np.asarray(s.payload.attachments_m, float)
-        tilt_ok = R[2, 2] >= np.cos(np.radians(CARRY_MAX_TILT_DEG))
         out = []
-        for k, x in enumerate(level):
-            c = (x[:3 * n].reshape(n, 3) - p_level) @ R.T       # the carried cables
-            if tilt_ok and np.all(c[:, 2] >= min_cz):
+        for k, x in enumerate(self._spreads_at(np.eye(3))):
+            c0 = x[:3 * n].reshape(n, 3) - p_level
+            c = c0 @ R.T                                         # the carried cables
+            if np.all(c[:, 2] >= np.sin(np.radians(CARRY_MIN_ELEVATION_DEG)) * L):
                 q = (x[:3 * n].reshape(n, 3) @ R.T).ravel()
+                # w / cos(tilt) at the carried tilt (exactly the level start's at R = I)
+                T = np.maximum(x[3 * n:] * (c0[:, 2] / np.maximum(c[:, 2], 1e-3 * L)),
+                               s.constraints.min_tension_n)
             else:
-                q = self._spreads_at(R)[k][:3 * n]
-            out.append(np.concatenate([q + np.tile(np.asarray(position_m, float), n), x[3 * n:]]))
+                q, T = self._spreads_at(R)[k][:3 * n], self._spreads_at(R)[k][3 * n:]
+            out.append(np.concatenate([q + shift, T]))
         return out
 
     def _spreads_at(self, R: np.ndarray) -> list[np.ndarray]:
