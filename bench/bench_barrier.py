@@ -22,7 +22,6 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -34,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench_formation import judge, make_system  # noqa: E402
 from bench_scale import POS, no_clearance  # noqa: E402
-from bench_sqp_quality import tilted_path  # noqa: E402
+from bench_sqp_quality import study_arguments, tilted_path  # noqa: E402
 
 import formation_opt as fo  # noqa: E402
 
@@ -114,15 +113,7 @@ def warm_path(n: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[13, 14, 16, 18, 20, 24, 30, 40, 50])
-    ap.add_argument("--cases", type=int, default=8)
-    ap.add_argument("--starts", type=int, default=4)
-    ap.add_argument("--max-tilt-deg", type=float, default=15.0,
-                    help="random attitudes: roll, pitch and yaw uniform within +- this (degrees)")
-    ap.add_argument("--warm", action="store_true", help="also the warm path at each size")
-    ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "barrier.json"))
-    a = ap.parse_args(argv)
+    a = study_arguments(__doc__, [13, 14, 16, 18, 20, 24, 30, 40, 50], 8, "barrier.json", argv)
     rows = []
     print(" n | adaptive CPU s | monotone CPU s | adaptive/monotone | monotone higher / lower | "
           "mean rel | max | min", flush=True)

@@ -97,10 +97,10 @@ def ours(system, mode: str, k: int, seed: int, time_limit_s: float | None = None
     dt = time.perf_counter() - t
     cpu = time.process_time() - c
     ok = bool(r.success) and r.x is not None
-    cost = judge(system, POS, R0, r.x)[1] if ok else float("nan")
+    verified, cost = judge(system, POS, R0, r.x)[:2] if ok else (False, float("nan"))
     return {"time_s": dt, "cpu_s": cpu, "iterations": its, "build_s": build,
             "starts_s": gen["s"], "solve_s": dt - gen["s"],
-            "verified": ok and judge(system, POS, R0, r.x)[0],
+            "verified": ok and verified,
             "cost_w": cost, "safe_rows": sol.n_safe_rows, "n_nlps_built": len(sol._nlps),
             "n_starts": r.n_starts, "iterations_kept": r.n_iterations,
             "status": r.status.value, "message": r.message[:300]}

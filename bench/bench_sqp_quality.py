@@ -112,16 +112,23 @@ def warm_path(n: int) -> dict:
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[9, 10, 11, 12])
-    ap.add_argument("--cases", type=int, default=16)
+def study_arguments(doc: str, sizes: list[int], cases: int, json_name: str,
+                    argv=None) -> argparse.Namespace:
+    """The options this study shares with bench_barrier.py: sizes, cases (payload
+    attitudes), starts, the attitudes' range, the warm path and the JSON output."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=sizes)
+    ap.add_argument("--cases", type=int, default=cases)
     ap.add_argument("--starts", type=int, default=4)
     ap.add_argument("--max-tilt-deg", type=float, default=15.0,
                     help="random attitudes: roll, pitch and yaw uniform within +- this (degrees)")
     ap.add_argument("--warm", action="store_true", help="also the warm path at each size")
-    ap.add_argument("--json", default=str(ROOT / "bench" / "out" / "sqp_quality.json"))
-    a = ap.parse_args(argv)
+    ap.add_argument("--json", default=str(ROOT / "bench" / "out" / json_name))
+    return ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    a = study_arguments(__doc__, [9, 10, 11, 12], 16, "sqp_quality.json", argv)
     rows, summary = [], {}
     for n in a.sizes:
         s = no_clearance(make_system(n))

@@ -64,6 +64,14 @@ def wait_for_child(pid_file):
         time.sleep(0.01)
 
 
+def assert_child_gone(pid_file, out_dir):
+    """The child that said its pid in ``pid_file`` is gone and reaped, and the output folder
+    the run would have made does not exist."""
+    with pytest.raises(ProcessLookupError):
+        os.kill(int(pid_file.read_text()), 0)
+    assert not out_dir.exists()
+
+
 def always_fails(path):
     raise ValueError(f"cannot draw {Path(path).name}")
 
@@ -114,10 +122,8 @@ def test_an_abandoned_run_stops_its_child(tmp_path):
             out.stage_later(["fig.png"], slow)
             wait_for_child(pid_file)             # until the child runs
             raise KeyboardInterrupt
-    with pytest.raises(ProcessLookupError):
-        os.kill(int(pid_file.read_text()), 0)     # gone and reaped ...
-    assert not pid_file.with_suffix(".finished").exists()   # ... stopped, not waited for
-    assert not out_dir.exists()                   # created by the run, left as it was
+    assert_child_gone(pid_file, out_dir)          # created by the run, left as it was
+    assert not pid_file.with_suffix(".finished").exists()   # stopped, not waited for
 
 
 @fork_only
@@ -166,9 +172,7 @@ def test_an_interrupt_while_waiting_stops_the_child(tmp_path):
             proc.join = join
             wait_for_child(pid_file)             # until the child runs
             out.publish()
-    with pytest.raises(ProcessLookupError):
-        os.kill(int(pid_file.read_text()), 0)
-    assert not out_dir.exists()
+    assert_child_gone(pid_file, out_dir)
 
 
 @fork_only

@@ -30,7 +30,7 @@ import yaml
 from scipy.optimize import lsq_linear, minimize
 
 import formation_opt as fo
-from conftest import DATA
+from conftest import DATA, ring_team_data
 
 
 class Problem:
@@ -179,21 +179,11 @@ class Problem:
 def ring_spec(n: int) -> dict:
     """``n`` drones on a ring payload (cables 1.0-1.5 m, 0.7 m apart at least), no cable
     clearance rows: a team solved SQP first (9-12 drones) whose safe distances bind."""
-    ang = 2 * np.pi * np.arange(n) / n
-    radius = 0.3 * np.sqrt(n / 4.0)
-    return {
-        "name": f"ring of {n}",
-        "drones": [{"name": f"d{i + 1}", "mass": 0.6, "cable_length": float(length),
-                    "max_thrust": 30.0, "power_coeff": 1.0}
-                   for i, length in enumerate(np.linspace(1.0, 1.5, n))],
-        "payload": {"mass": 0.25 * n,
-                    "attachments": [[float(radius * np.cos(a)), float(radius * np.sin(a)), 0.0]
-                                    for a in ang]},
-        "constraints": {"safe_distance": 0.7, "cable_clearance": 0.0, "rotor_radius": 0.0},
-        "controller": {"model": "integral"},
-        "mission": {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.0],
-                                   "rpy_deg": [4.0, -3.0, 10.0]}]},
-    }
+    spec = ring_team_data(n)
+    spec["constraints"].update(cable_clearance=0.0, rotor_radius=0.0)
+    spec["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.0],
+                                      "rpy_deg": [4.0, -3.0, 10.0]}]}
+    return spec
 
 
 CASES = {

@@ -12,23 +12,14 @@ import numpy as np
 import pytest
 
 import formation_opt as fo
+from conftest import ring_team_data
 from formation_opt.formation._nlp import build_nlp
 from formation_opt.formation._pairrows import safe_distance_block
 from formation_opt.formation._rows import WARM_REGROW_RATIO, carry_multipliers
 
 
 def ring_team(n: int, radius: float = 0.9) -> fo.System:
-    ang = 2 * np.pi * np.arange(n) / n
-    data = {
-        "name": f"ring {n}",
-        "drones": [{"name": f"d{i + 1}", "mass": 0.6, "cable_length": float(1.0 + 0.5 * i / n),
-                    "max_thrust": 30.0, "power_coeff": 1.0} for i in range(n)],
-        "payload": {"mass": 0.25 * n, "attachments": [[float(radius * np.cos(a)),
-                                                       float(radius * np.sin(a)), 0.0]
-                                                      for a in ang]},
-        "constraints": {"safe_distance": 0.7},
-        "controller": {"model": "integral"},
-    }
+    data = ring_team_data(n, radius_m=radius, lengths_m=1.0 + 0.5 * np.arange(n) / n)
     s = fo.system_from_dict(data, source="<ring>")
     c = dataclasses.replace(s.constraints, cable_clearance_m=0.0, rotor_radius_m=np.zeros(n))
     return dataclasses.replace(s, constraints=c)

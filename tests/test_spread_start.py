@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import formation_opt as fo
+from conftest import ring_team_data
 from formation_opt.formation._pairs import pattern_start, reach_pairs
 from formation_opt.formation._spread import (
     _RHO,
@@ -29,19 +30,7 @@ from formation_opt.formation._spread import (
 
 
 def ring_team(n: int, tilted_lengths: bool = True) -> fo.System:
-    radius = 0.3 * np.sqrt(n / 4.0)
-    ang = 2 * np.pi * np.arange(n) / n
-    L = np.linspace(1.0, 1.5, n) if tilted_lengths else np.ones(n)
-    data = {
-        "name": f"ring {n}",
-        "drones": [{"name": f"d{i + 1}", "mass": 0.6, "cable_length": float(L[i]),
-                    "max_thrust": 30.0, "power_coeff": 1.0} for i in range(n)],
-        "payload": {"mass": 0.25 * n,
-                    "attachments": [[float(radius * np.cos(a)), float(radius * np.sin(a)), 0.0]
-                                    for a in ang]},
-        "constraints": {"safe_distance": 0.7},
-        "controller": {"model": "integral"},
-    }
+    data = ring_team_data(n, lengths_m=None if tilted_lengths else np.ones(n))
     return fo.system_from_dict(data, source="<test ring>")
 
 

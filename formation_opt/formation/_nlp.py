@@ -16,9 +16,10 @@ from ._problem import FormationProblem, SolverOptions
 
 _EPS_THRUST = 1e-12  # keeps ||mu||^1.5 twice differentiable at mu = 0 (never reached in hover)
 # cold solves of teams above this size get IPOPT's adaptive barrier update (docs/performance.md,
-# "The barrier update of mid-size teams"): from the spread starts it found lower minima more
-# often at n = 40 and 50, while at n = 13-20 the monotone default was 1.1-2.0x faster and lower
-# in 18 of 40 cases (higher in 6). Warm solves use it from large_team on.
+# "The barrier update of mid-size teams", re-checked at real tilts in "Deterministic starts
+# carried with the payload"): from the spread starts it found lower minima more often at n = 40
+# and 50, while at n = 13-24 the monotone default was 1.04-1.31x faster and lower in 21 of 48
+# cases (higher in 5). Warm solves use it from large_team on.
 ADAPTIVE_MU_ABOVE_N = 20
 
 
@@ -263,8 +264,8 @@ def _compile(problem, options, x, par, cost, g, lbg, ubg, groups, derivs) -> Com
     if n > ADAPTIVE_MU_ABOVE_N:
         base["ipopt.mu_strategy"] = "adaptive"
     if n > options.large_team:
-        # warm solves of large teams: adaptive from n = 13 (2 IPOPT iterations instead of 4
-        # at n = 14-20, the same formations; docs/performance.md, "The barrier update ...")
+        # warm solves of large teams: adaptive from n = 13 (3 IPOPT iterations instead of 4-5
+        # along a tilted path at n = 13-24, the same formations; docs/performance.md)
         warm_opts["ipopt.mu_strategy"] = "adaptive"
     for opts in (base, warm_opts):
         opts.update({f"ipopt.{k}": v for k, v in options.ipopt.items()})

@@ -63,14 +63,13 @@ class SolverOptions:
         milliseconds at these sizes); once ``time_limit_s`` is spent it is skipped.
     sqp_max_n : int
         Largest team solved SQP-first with ``nlp_solver="auto"`` (12, the largest team with
-        random starts, ``large_team``). Measured on 64 cold multistarts at n = 9-12 (random
-        payload tilts, docs/performance.md, "SQP first up to n = 12"): the best cost equals
-        SLSQP's from the same starts in 60 (at most 0.02 % higher in the other 4); against
-        IPOPT alone it is higher in 24, lower in 16 and equal in 24, by at most 0.08 %,
-        +0.001 % on average; the warm path along a tilted path follows the same formations as
-        IPOPT's at n = 10 and 12. Above 12 (the
-        spread starts) the SQP's cold answers are higher than IPOPT's more often (n = 16: 6 of
-        8, n = 20: 5 of 8, up to 0.15 %) and its warm solves are slower.
+        random starts, ``large_team``). Measured on 64 cold multistarts at n = 9-12 (payload
+        attitudes within 15 degrees, docs/performance.md, "Deterministic starts carried with
+        the payload ..."): the best cost equals SLSQP's from the same starts in 61; against
+        IPOPT alone it is higher in 25, lower in 17 and equal in 22, by at most 0.084 %,
+        +0.006 % on average; the warm path along a tilted path follows the same formations as
+        IPOPT's at n = 10 and 12. Above 12 (the spread starts) the SQP's cold answers are
+        higher than IPOPT's more often (n = 14: 7 of 8 cases).
     sqp_max_iter : int
         Iteration cap of the SQP pass (a start that needs more goes to IPOPT).
     safe_pairs : {"auto", "active", "all"}

@@ -117,7 +117,8 @@ class RowsMixin:
                                   a.lam_x, origin=a.origin)
                 if (b is None or not b.status.success) and a.x0 is not None:
                     b = self._run("cold", a.x0, par, origin=a.origin)
-                b.x0 = a.x0 if a.x0 is not None else b.x0
+                if a.x0 is not None:     # (a warm re-solve started from a.x)
+                    b.x0 = a.x0
                 attempts[k] = b
 
     def _closest_ratio(self, positions_m, pairs) -> float:

@@ -118,8 +118,7 @@ class FormationSolver(StartsMixin, RowsMixin):
 
     def _build(self) -> CompiledNLP:
         """The NLP for the current clearance and safe-distance rows (built once per row set)."""
-        key = (frozenset(self.clearance_pairs),
-               None if self.safe_pairs is None else frozenset(self.safe_pairs))
+        key = self._rows_key()
         if key not in self._nlps:
             self._nlps[key] = build_nlp(self.problem, self.options, key[0], key[1],
                                         cache=self._graphs)

@@ -94,15 +94,16 @@ class StartsMixin:
         p_level = np.asarray(s.payload.attachments_m, float)
         out = []
         for k, x in enumerate(self._spreads_at(np.eye(3))):
-            c0 = x[:3 * n].reshape(n, 3) - p_level
+            q0 = x[:3 * n].reshape(n, 3)
+            c0 = q0 - p_level
             c = c0 @ R.T                                         # the carried cables
             if np.all(c[:, 2] >= np.sin(np.radians(CARRY_MIN_ELEVATION_DEG)) * L):
-                q = (x[:3 * n].reshape(n, 3) @ R.T).ravel()
+                q = (q0 @ R.T).ravel()
                 # w / cos(tilt) at the carried tilt (exactly the level start's at R = I)
                 T = np.maximum(x[3 * n:] * (c0[:, 2] / np.maximum(c[:, 2], 1e-3 * L)),
                                s.constraints.min_tension_n)
             else:
-                q, T = self._spreads_at(R)[k][:3 * n], self._spreads_at(R)[k][3 * n:]
+                q, T = np.split(self._spreads_at(R)[k], [3 * n])
             out.append(np.concatenate([q + shift, T]))
         return out
 
