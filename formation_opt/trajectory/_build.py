@@ -28,6 +28,7 @@ from scipy.optimize import brentq
 
 from ..formation import FormationResult, FormationSolver, MissionResult
 from ..model import System, attachment_points, matrix_to_rpy
+from ._kinks import smooth_kinked_path
 from ._options import TrajectoryOptions, check_sample_budget
 from ._polynomial import (
     PosePath,
@@ -63,6 +64,10 @@ class SegmentPath:
     switches : list of dict
         Jumps between neighbouring formations that refinement did not resolve.
     solves : int
+    samples : dict or None
+        What the references are fitted to when not the formations themselves (a quasi-static
+        segment whose formations kink, :mod:`._kinks`): ``s`` (K,), ``positions_m``,
+        ``references_m`` and ``thrusts_n`` (K, n, 3).
     """
 
     index: int
@@ -72,6 +77,20 @@ class SegmentPath:
     failed_s: list[float] = field(default_factory=list)
     switches: list[dict] = field(default_factory=list)
     solves: int = 0
+    samples: dict | None = None
+
+    @property
+    def fit_s(self) -> np.ndarray:
+        """Path parameters of the samples the references are fitted to, shape (K,)."""
+        return self.s if self.samples is None else self.samples["s"]
+
+    def fit_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(references_m, positions_m, thrusts_n)`` at :attr:`fit_s`, each (K, n, 3)."""
+        if self.samples is not None:
+            return (self.samples["references_m"], self.samples["positions_m"],
+                    self.samples["thrusts_n"])
+        return tuple(np.stack([getattr(f, k) for f in self.formations])
+                     for k in ("references_m", "positions_m", "thrusts_n"))
 
 
 def _cable_dirs(system: System, f: FormationResult) -> np.ndarray:
@@ -216,7 +235,7 @@ def fit_segment(system: System, path: SegmentPath, yaw: np.ndarray, t_start: flo
     system : System
     path : SegmentPath
     yaw : ndarray, shape (M, n)
-        Drone yaw (rad) at ``path.s``.
+        Drone yaw (rad) at ``path.fit_s``.
     t_start, T0 : float
         Segment start time and duration from the waypoint times (s).
     opts : TrajectoryOptions
@@ -231,12 +250,10 @@ def fit_segment(system: System, path: SegmentPath, yaw: np.ndarray, t_start: flo
     SegmentFit
         Not yet stretched (``T = T0``).
     """
-    ref = np.stack([f.references_m for f in path.formations])          # (M, n, 3)
-    pos = np.stack([f.positions_m for f in path.formations])
-    mu = np.stack([f.thrusts_n for f in path.formations])
-    ref_spl = spline_in_s(path.s, np.concatenate([ref, yaw[:, :, None]], axis=2))
-    off_spl = spline_in_s(path.s, pos - ref)
-    mu_spl = spline_in_s(path.s, mu)
+    ref, pos, mu = path.fit_samples()                                  # (M, n, 3) each
+    ref_spl = spline_in_s(path.fit_s, np.concatenate([ref, yaw[:, :, None]], axis=2))
+    off_spl = spline_in_s(path.fit_s, pos - ref)
+    mu_spl = spline_in_s(path.fit_s, mu)
     per = 40                      # fit-error grid points per piece
     # the dynamic references carry the controller's faster transients: up to 16 pieces
     choices = [opts.pieces_per_segment] if opts.pieces_per_segment else \
@@ -326,7 +343,10 @@ class Trajectory:
     hold : bool
         One-waypoint mission: the formation is held.
     timings : dict
-        Seconds spent in "continuation" and "fitting".
+        Seconds spent in "continuation" and "fitting" (and "smoothing", "dynamic").
+    smoothed : list of dict
+        Quasi-static segments whose spline through the formations left the constraints
+        (:func:`._kinks.smooth_kinked_path`).
     """
 
     system: System
@@ -339,6 +359,7 @@ class Trajectory:
     hold: bool
     timings: dict
     dynamic: dict = field(default_factory=dict)   # summary of the dynamic step (empty: off)
+    smoothed: list[dict] = field(default_factory=list)
 
     @property
     def drones(self) -> list[PPoly]:
@@ -360,10 +381,10 @@ class Trajectory:
 
 def _yaw_samples(paths: list[SegmentPath], opts: TrajectoryOptions, n: int) -> list[np.ndarray]:
     if opts.yaw_rad is not None:
-        return [np.tile(opts.yaw_rad, (len(p.s), 1)) for p in paths]
+        return [np.tile(opts.yaw_rad, (len(p.fit_s), 1)) for p in paths]
     yaws = []
     for p in paths:
-        yaws.append(np.radians(matrix_to_rpy(p.pose.rotation(p.s))[:, 2]))
+        yaws.append(np.radians(matrix_to_rpy(p.pose.rotation(p.fit_s))[:, 2]))
     flat = np.unwrap(np.concatenate(yaws))
     out, k = [], 0
     for y in yaws:
@@ -410,6 +431,13 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
         if bar is not None:
             bar.close()
         durations = list(np.diff(mission.times_s))
+    t_smooth = time.perf_counter()
+    smoothed = []
+    if not hold and not opts.dynamic:     # the dynamic step has its own smooth motion
+        for p in paths:
+            info = smooth_kinked_path(system, p, opts.distance_tol, opts.cable_tol)
+            if info is not None:
+                smoothed.append(info)
     t_fit = time.perf_counter()
     yaws = _yaw_samples(paths, opts, system.n)
     min_pieces = 2 if len(paths) == 1 else 1       # the one-piece trap: files need two rows
@@ -448,17 +476,26 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
         k = int(np.argmax([f.fit_error for f in fits]))
         warnings.append(f"segment {k}: polynomial fit error {worst_fit * 1000:.2g} mm exceeds "
                         f"fit_tol ({opts.fit_tol * 1000:.2g} mm); raise pieces_per_segment")
+    for info in smoothed:        # branch switches and failed formations have their own reports
+        if info.get("cause") in ("altitude", "no_smooth_path"):
+            warnings.append(f"segment {info['segment']}: the spline through the formations "
+                            f"comes {info['spline_shortfall_m'] * 1000:.3g} mm inside the safe "
+                            f"distance and was kept: {info['reason']}")
     for p in paths:
         for sw in p.switches:
             names = ", ".join(system.names[i] for i in sw["drones"])
             warnings.append(f"segment {p.index}: the formation changes branch between s = "
                             f"{sw['s'][0]:.3g} and {sw['s'][1]:.3g} ({names})")
-    timings = {"continuation": t_fit - t_cont,
+    timings = {"continuation": t_smooth - t_cont,
                "fitting": time.perf_counter() - t_fit - (t_dyn_end - t_dyn)}
+    if smoothed:
+        timings["smoothing"] = t_fit - t_smooth
+    else:                            # the spline check alone: part of the fitting
+        timings["fitting"] += t_fit - t_smooth
     if dyn_info:
         timings["dynamic"] = t_dyn_end - t_dyn
         if dyn_info["failed"]:
             warnings.append(f"{dyn_info['failed']} dynamic formations failed (flagged as "
                             "'formation' violations)")
     return Trajectory(system, opts, fits, references, float(mission.times_s[0]), stretched,
-                      warnings, hold, timings, dyn_info)
+                      warnings, hold, timings, dyn_info, smoothed)

@@ -101,6 +101,12 @@ class TrajectoryReport:
     stretched_segments : list of dict
         ``segment``, ``from_waypoint``, ``to_waypoint``, ``original_duration_s``,
         ``new_duration_s``, ``limit`` ("max_speed", "max_accel" or "max_thrust").
+    smoothed_segments : list of dict
+        Quasi-static segments whose spline through the solved formations left the safe
+        distance or a cable length (``spline_shortfall_m``, ``spline_cable_error_m``): with
+        ``smooth`` true their references follow a smooth balanced path instead (``degree`` of
+        its internal forces, its ``shortfall_m``, its ``max_deviation_m`` from the solved
+        formations), else ``reason``.
     violations : list of dict
         ``check``, ``drones`` (names), ``t`` (worst sample), ``t_start``, ``t_end``, ``value``,
         ``limit``; consecutive violating samples are merged; at most :data:`MAX_VIOLATIONS`.
@@ -146,6 +152,7 @@ class TrajectoryReport:
     files: list[str] = field(default_factory=list)
     removed_files: list[str] = field(default_factory=list)
     stretched_segments: list[dict] = field(default_factory=list)
+    smoothed_segments: list[dict] = field(default_factory=list)
     violations: list[dict] = field(default_factory=list)
     n_violations: int = 0
     min_distance_m: float = float("nan")
@@ -652,6 +659,19 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_ti
 
 
 # --------------------------------------------------------------------------- entry point
+def _smoothed_text(smoothed: list[dict]) -> str:
+    done = [d for d in smoothed if d["smooth"]]
+    if not done:
+        return ""
+    segs = ", ".join(str(d["segment"]) for d in done)
+    worst = max(d["spline_shortfall_m"] for d in done)
+    dev = max(d["max_deviation_m"] for d in done)
+    return (f"; segment{'s' if len(done) > 1 else ''} {segs}: the spline through the formations "
+            f"came {worst * 1000:.3g} mm inside the safe distance (the formations kink where a "
+            f"pair starts to bind), so the references follow a smooth balanced path instead "
+            f"(at most {dev * 100:.3g} cm from the formations)")
+
+
 def write_trajectories(system: System, mission: MissionResult,
                        outdir: str | os.PathLike | OutputSet, *,
                        solver: FormationSolver | None = None, progress: bool = False,
@@ -804,7 +824,8 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
             f"{len(traj.segments)} segments, {traj.duration:.3g} s, "
             f"{n_solves} intermediate formations; ") +
            ("verified at every sample" if ok else f"{total} violations ({', '.join(checks)})") +
-           (f"; {len(traj.stretched)} segments stretched" if traj.stretched else ""))
+           (f"; {len(traj.stretched)} segments stretched" if traj.stretched else "") +
+           _smoothed_text(traj.smoothed))
     if diagnosis:
         msg += "; " + "; ".join(d["text"] for d in diagnosis[:3])
     if not ok:
@@ -814,7 +835,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     return TrajectoryReport(
         success=ok, status=check_status(ok), message=msg,
         files=[str(f) for f in files],
-        stretched_segments=traj.stretched, violations=viol, n_violations=total,
+        stretched_segments=traj.stretched, smoothed_segments=traj.smoothed, violations=viol, n_violations=total,
         diagnosis=diagnosis,
         max_fit_error_m=float(max(f.fit_error for f in traj.segments)), n_pieces=n_pieces,
         n_samples=len(t), warnings=warnings, duration_s=traj.duration,

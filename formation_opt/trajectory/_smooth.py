@@ -7,8 +7,10 @@ from any spline through them are noisy. Differential flatness gives a smooth pat
 (docs/model.md, "In motion"): the payload's planned pose fixes the wrench the cables must
 supply; only the internal forces (the null space of the grasp matrix) are free, and these are
 chosen as a low-degree polynomial in the path parameter ``s`` fitted to the solved formations
-(subject to the safe distance, scipy SLSQP). Every point of the path is then an exact dynamic
-balance with taut cables.
+(subject to the safe distance: sequential linearisation, each step an exact
+inequality-constrained least squares). Every point of the path is then an exact dynamic
+balance with taut cables. :func:`smooth_static_path` is the same at rest, for quasi-static
+segments whose formations kink (:mod:`._kinks`).
 """
 
 from __future__ import annotations
@@ -72,17 +74,61 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
     Returns
     -------
     (pos_spl, force_spl, degree) or None when no degree keeps the constraints.
+        Quintic splines in ``tau``.
     """
+    fine = np.linspace(0.0, 1.0, DENSE_PER_SEGMENT + 1)
+    return _smooth(system, pose, law_derivatives(shape, tau), law_derivatives(shape, fine), fine,
+                   forces_n, wrench, tol_m, REST_ORDER[shape] >= 4)
+
+
+def smooth_static_path(system: System, pose: PosePath, s: np.ndarray, forces_n: np.ndarray,
+                       tol_m: float):
+    """The quasi-static counterpart of :func:`smooth_motion`: a smooth path in ``s``.
+
+    The payload's weight at its pose along the path is carried exactly, ``F_b = G_b^+ W_b(s)
+    + N_b lambda(s)`` with ``W_b = [R(s)^T m_L g z; 0]``, and the internal forces ``lambda``
+    are the least-squares polynomial in ``s`` through those of the solved formations (ends
+    fixed), kept ``tol_m`` from the safe distance at :data:`DENSE_PER_SEGMENT` + 1 points.
+    Every point is a static balance with taut cables of exact length; unlike the formations
+    solved one by one, the path has no kink where a safe distance starts to bind.
+
+    Parameters
+    ----------
+    s : ndarray, shape (M,)
+        Path parameters of the solved formations (0 and 1 included).
+    forces_n : ndarray, shape (M, n, 3)
+        Their cable forces on the payload (world frame).
+
+    Returns
+    -------
+    (pos_spl, force_spl, degree) or None
+        Quintic splines in ``s`` (not at rest: the pose moves at the ends of ``s``).
+    """
+    s = np.asarray(s, float)
+    fine = np.linspace(0.0, 1.0, DENSE_PER_SEGMENT + 1)
+    weight = system.payload.mass_kg * system.gravity * np.array([0.0, 0.0, 1.0])
+
+    def wrench(lw):
+        return np.concatenate([np.einsum("kba,b->ka", pose.rotation(lw[0]), weight),
+                               np.zeros((lw.shape[1], 3))], axis=1)
+
+    def at_rest(x):
+        return np.vstack([x, np.zeros((3, len(x)))])
+
+    return _smooth(system, pose, at_rest(s), at_rest(fine), fine, forces_n, wrench, tol_m, False)
+
+
+def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
+            fine: np.ndarray, forces_n: np.ndarray, wrench, tol_m: float, rest: bool):
+    """:func:`smooth_motion` given the law at the formations (4, M) and at the dense points
+    ``fine`` (4, N); splines in ``fine``, with zero first and second derivatives at both ends
+    when ``rest``."""
     G, Gp, Nb = _grasp(system)
     n = system.n
-    law_k = law_derivatives(shape, tau)
-    Rk = pose.rotation(law_k[0])
-    Fb = np.einsum("kba,kib->kia", Rk, forces_n).reshape(len(tau), -1)
+    sk, s = law_k[0], law[0]
+    Rk = pose.rotation(sk)
+    Fb = np.einsum("kba,kib->kia", Rk, forces_n).reshape(len(sk), -1)
     lam = Fb @ Nb                                                      # (M, 3n - r)
-    sk = law_k[0]
-    fine = np.linspace(0.0, 1.0, DENSE_PER_SEGMENT + 1)
-    law = law_derivatives(shape, fine)
-    s = law[0]
     W = wrench(law)
     R = pose.rotation(s)
     p = pose.position(s)[:, None, :] + np.einsum("kab,ib->kia", R, system.payload.attachments_m)
@@ -125,7 +171,7 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
     cands = []
     for deg in SMOOTH_DEGREES:
         for inertial in (False, True):
-            m = max(0, min(deg - 1, len(tau) - 2 - (Wdk.shape[1] if inertial else 0)))
+            m = max(0, min(deg - 1, len(sk) - 2 - (Wdk.shape[1] if inertial else 0)))
             V = (sk * (1 - sk))[:, None] * P.legvander(2 * sk - 1, m - 1) if m else np.zeros((len(sk), 0))
             Vf = (s * (1 - s))[:, None] * P.legvander(2 * s - 1, m - 1) if m else np.zeros((len(s), 0))
             if inertial:
@@ -170,7 +216,7 @@ def smooth_motion(system: System, pose: PosePath, shape: str, tau: np.ndarray,
         _, q, F, deg, short = best
     best = (q, F, deg, short)
     q, F, deg, _ = best
-    if REST_ORDER[shape] >= 4:          # at rest to the snap: drones and forces start flat
+    if rest:                            # at rest to the snap: drones and forces start flat
         z = np.zeros((n, 3))
         bc = ([(1, z), (2, z)], [(1, z), (2, z)])
         return (make_interp_spline(fine, q, k=5, bc_type=bc),

@@ -1,0 +1,118 @@
+"""Quasi-static trajectories of a large team whose formations kink along the path.
+
+A 22-drone ring flown 3 m sideways and 0.5 m up while pitching 5 degrees: safe distances start
+to bind along the way, and a spline through the continuation formations cuts inside the safe
+distance by more than the dense check's 5 mm. The references then follow a smooth balanced
+path instead. Everything below is checked from the written files with the test's own numpy:
+pair distances, cable lengths, a static balance with non-negative tensions (scipy NNLS on the
+cable directions) and the hover power against fresh solves at the same poses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.interpolate import make_interp_spline
+from scipy.optimize import nnls
+from scipy.spatial.transform import Rotation
+
+import formation_opt as fo
+from conftest import ring_team_data
+from formation_opt.trajectory._build import continue_segment
+from formation_opt.trajectory._kinks import smooth_kinked_path
+
+N = 22
+WAYPOINTS = [{"t": 0.0, "position": [0.0, 0.0, 1.5]},
+             {"t": 6.0, "position": [3.0, 0.0, 2.0], "rpy_deg": [0.0, 5.0, 0.0]}]
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    data = ring_team_data(N)
+    data["mission"] = {"waypoints": WAYPOINTS}
+    system = fo.system_from_dict(data, source="ring22.yaml")
+    solver = fo.FormationSolver(system, fo.SolverOptions(seed=0, starts=8))
+    mission = fo.solve_mission(system, solver=solver)
+    assert mission.success
+    out = tmp_path_factory.mktemp("kinks")
+    report = fo.write_trajectories(system, mission, out, solver=solver, plot=False)
+    return system, solver, mission, report, out
+
+
+def test_the_spline_through_the_formations_would_cut_the_safe_distance(flown):
+    """The premise, computed here: a quintic spline in s through the continuation formations
+    (scipy) comes more than the dense check's 5 mm inside the 0.7 m safe distance."""
+    system, solver, mission, _, _ = flown
+    path = continue_segment(solver, 0, mission.formations[0], mission.formations[1], 10)
+    q = np.stack([f.positions_m for f in path.formations])
+    s = np.linspace(0.0, 1.0, 2001)
+    qs = make_interp_spline(path.s, q, k=5)(s)
+    i, j = np.triu_indices(N, 1)
+    assert np.linalg.norm(qs[:, i] - qs[:, j], axis=-1).min() < 0.7 - 0.005
+
+
+def test_smooth_path_keeps_distances_cables_and_balance_in_the_files(flown):
+    system, _, mission, report, out = flown
+    assert report.success, report.message
+    assert report.smoothed_segments and report.smoothed_segments[0]["smooth"]
+    traj = pd.read_csv(out / "trajectory.csv")
+    pay = pd.read_csv(out / "payload_trajectory.csv")
+    t = pay["t"].to_numpy()
+    q = traj[["x", "y", "z"]].to_numpy().reshape(len(t), N, 3)   # integral: reference = drone
+    assert np.allclose(traj["t"].to_numpy().reshape(len(t), N), t[:, None])
+    i, j = np.triu_indices(N, 1)
+    assert np.linalg.norm(q[:, i] - q[:, j], axis=-1).min() >= 0.7 - 0.005
+    R = Rotation.from_quat(pay[["qx", "qy", "qz", "qw"]].to_numpy()).as_matrix()
+    r = np.array(ring_team_data(N)["payload"]["attachments"])
+    p = pay[["x", "y", "z"]].to_numpy()[:, None, :] + np.einsum("kab,ib->kia", R, r)
+    c = q - p
+    lengths = np.linspace(1.0, 1.5, N)
+    assert np.abs(np.linalg.norm(c, axis=-1) - lengths).max() <= 0.01
+    # static balance at every 10th sample: some tensions >= 0 along the cables carry the
+    # payload's weight with no moment about its centre (NNLS; the files are degree-7 fits)
+    u = c / np.linalg.norm(c, axis=-1, keepdims=True)
+    weight = 0.25 * N * G
+    worst = 0.0
+    for k in range(0, len(t), 10):
+        arm = p[k] - pay[["x", "y", "z"]].to_numpy()[k]
+        A = np.vstack([u[k].T, np.cross(arm, u[k]).T])
+        _, res = nnls(A, np.array([0, 0, weight, 0, 0, 0.0]))
+        worst = max(worst, res / weight)
+    assert worst < 2e-3
+
+
+def test_smooth_path_stays_close_to_optimal_formations_in_between(flown):
+    """Mid-path the smooth path may cost more than the optimum, but not much: fresh solves
+    (cold, 8 starts) at three interior poses are at most 0.1 % cheaper (measured: 0.005-0.008 %)."""
+    system, solver, mission, report, out = flown
+    info = report.smoothed_segments[0]
+    assert info["max_deviation_m"] < 0.05
+    traj = report.trajectory
+    fit = traj.segments[0]
+    for s in (0.3, 0.6, 0.85):
+        pos, R = fit.path.pose.position(s), fit.path.pose.rotation(s)[0]
+        best = solver.solve(np.atleast_2d(pos)[0], R, starts=8, rng=np.random.default_rng(1))
+        assert best.success
+        mu = fit.mu_spl(s)
+        power = float((np.linalg.norm(mu, axis=-1) ** 1.5).sum())
+        assert best.cost_w * (1 - 1e-6) <= power <= best.cost_w * (1 + 1e-3)
+
+
+def test_smoothing_is_not_tried_across_a_branch_switch_or_with_altitude_constraints(flown):
+    """The guards: a segment whose formation changes branch, or a system whose altitudes are
+    constrained (which the smooth path does not model), keeps the spline and says why."""
+    system, solver, mission, _, _ = flown
+    path = continue_segment(solver, 0, mission.formations[0], mission.formations[1], 10)
+    path.switches = [{"s": (0.4, 0.5), "drones": [0], "value": 0.3}]
+    info = smooth_kinked_path(system, path, 0.005, 0.01)
+    assert info["cause"] == "branch_switch" and not info["smooth"] and path.samples is None
+    path.switches = []
+    data = ring_team_data(N)
+    data["constraints"]["equal_altitude"] = True
+    data["mission"] = {"waypoints": WAYPOINTS}
+    level = fo.system_from_dict(data, source="ring22_level.yaml")
+    info = smooth_kinked_path(level, path, 0.005, 0.01)
+    assert info["cause"] == "altitude" and path.samples is None
+    assert info["spline_shortfall_m"] > 0.005
