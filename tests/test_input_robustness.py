@@ -230,6 +230,25 @@ def test_progress_in_a_log_is_plain_lines_with_an_early_estimate(monkeypatch):
     assert quiet.getvalue() == ""
 
 
+def test_progress_estimate_leaves_the_first_items_setup_out(monkeypatch):
+    """A multistart whose first run also builds the NLP: 100 s, then 1 s per run. By hand, 64
+    runs take 100 + 63 = 163 s; a rate over all finished runs would have said 6,400 s."""
+    clock = {"t": 0.0}
+    monkeypatch.setattr(_progress.time, "perf_counter", lambda: clock["t"])
+    log = io.StringIO()
+    with Progress("formation (20 drones)", 64, stream=log, unit="IPOPT runs") as p:
+        clock["t"] = 100.0
+        p.update()
+        assert p.estimate_s() is None                           # one item: no rate yet
+        for _ in range(3):
+            clock["t"] += 1.0
+            p.update()
+        assert p.estimate_s() == pytest.approx(163.0)
+    assert log.getvalue().splitlines() == [
+        "formation (20 drones): 1/64 IPOPT runs, 1.7 min",      # a plain line, no estimate
+        "formation (20 drones): estimated 2.7 min in all (2 of about 64 IPOPT runs in 1.7 min)"]
+
+
 def test_progress_on_a_terminal_is_a_bar(monkeypatch):
     class Tty(io.StringIO):
         def isatty(self):

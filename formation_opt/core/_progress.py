@@ -5,9 +5,10 @@ Every command that can run for more than a few seconds reports through :class:`P
 - on a terminal (``stream.isatty()``): a tqdm bar;
 - otherwise (a log file, CI): one plain line every :data:`LINE_EVERY_S` seconds, such as
   ``solve: formations: 120/800 solves, 35 s, about 3.2 min left``;
-- in both cases, once the first :data:`ESTIMATE_AFTER_S` seconds have been measured, one line
-  with the estimated total time when the work will take more than :data:`ANNOUNCE_OVER_S`
-  seconds, so that a user can stop a run that will take minutes early.
+- in both cases, once the first :data:`ESTIMATE_AFTER_S` seconds have been measured and an item
+  has finished after the first one (whose time includes the setup), one line with the estimated
+  total time when the work will take more than :data:`ANNOUNCE_OVER_S` seconds, so that a user
+  can stop a run that will take minutes early.
 """
 
 from __future__ import annotations
@@ -72,6 +73,8 @@ class Progress:
         self.t0 = time.perf_counter()
         self._last_line = self.t0
         self.announced = False
+        self._t_first: float | None = None    # when the first item(s) finished
+        self._first_k = 0
         self._bar = None
         if enabled and _isatty(self.stream):
             from tqdm import tqdm
@@ -86,16 +89,26 @@ class Progress:
         self.close()
 
     def estimate_s(self) -> float | None:
-        """Estimated total seconds (None before any item or with an unknown total)."""
+        """Estimated total seconds (None before two items or with an unknown total).
+
+        The rate is measured from the first finished item on: the first one also pays for
+        the setup (a 20-drone multistart generates its 64 starts, 2.5 s, before the first of
+        its 96 IPOPT runs ends, 6.1 s in all), and a rate that includes it overestimated
+        such a run 20-fold.
+        """
         new = self.done - self.initial
-        if not self.total or new <= 0:
+        if not self.total or self._t_first is None or new <= self._first_k:
             return None
-        return (time.perf_counter() - self.t0) / new * max(self.total - self.initial, new)
+        now = time.perf_counter()
+        rate = (now - self._t_first) / (new - self._first_k)
+        return (now - self.t0) + rate * max(self.total - self.done, 0)
 
     def update(self, k: int = 1, failed: int = 0) -> None:
         """``k`` more items are finished, ``failed`` of them unsuccessfully."""
         self.done += k
         self.failed += failed
+        if self._t_first is None:
+            self._t_first, self._first_k = time.perf_counter(), self.done - self.initial
         if not self.enabled:
             return
         now = time.perf_counter()
@@ -104,7 +117,8 @@ class Progress:
             self._bar.update(k)
             if self.failed:
                 self._bar.set_postfix(failed=self.failed)
-        if not self.announced and elapsed >= ESTIMATE_AFTER_S:
+        if not self.announced and elapsed >= ESTIMATE_AFTER_S \
+                and self.done - self.initial > self._first_k:
             self.announced = True
             est = self.estimate_s()
             if est is not None and est > ANNOUNCE_OVER_S:
