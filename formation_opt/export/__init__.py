@@ -88,8 +88,49 @@ def export_options_for(run: Run, mission: str | Path | None = None) -> ExportOpt
     if path is None or (mission is None and not path.is_file()):
         return ExportOptions()
     data = read_yaml(path)
+    check_same_team(data, str(path), run)
     raw = data.get("export") if isinstance(data, dict) else None
     return parse_export(raw, str(path), run.names)
+
+
+def _names_txt(names: list[str], most: int = 6) -> str:
+    shown = ", ".join(str(n) for n in names[:most])
+    return shown + (f", ... ({len(names)} in all)" if len(names) > most else "")
+
+
+def check_same_team(data, source: str, run: Run) -> None:
+    """Refuse a mission file whose ``drones:`` are not the team solved in OUTDIR.
+
+    Its ``export:`` options (PX4 origins, URIs) are per drone: a file for another team would
+    give some drones its values and the rest the defaults. A file without ``drones:`` (only an
+    ``export:`` section) is not checked here; its per-drone keys still must name solved drones.
+    Unnamed drones are ``uav1``, ``uav2``, ... as in the system file.
+
+    Raises
+    ------
+    InputError
+        Naming the file, both drone counts and the names that differ.
+    """
+    raw = data.get("drones") if isinstance(data, dict) else None
+    if not isinstance(raw, list):
+        return
+    names = [d.get("name", f"uav{i + 1}") if isinstance(d, dict) else None
+             for i, d in enumerate(raw)]
+    if [str(n) for n in names] == list(run.names):
+        return
+    solved = list(run.names)
+    extra = [str(n) for n in names if str(n) not in solved]
+    lacking = [n for n in solved if n not in {str(m) for m in names}]
+    diff = []
+    if extra:
+        diff.append(f"not solved: {_names_txt(extra)}")
+    if lacking:
+        diff.append(f"not in the file: {_names_txt(lacking)}")
+    if not diff:
+        diff.append("same names in another order")
+    raise InputError(f"the file's {len(names)} drones are not the {len(solved)} drones solved "
+                     f"in {run.outdir} ({'; '.join(diff)}): is this the mission that folder was "
+                     f"solved from?", source=source, key="drones")
 
 
 def export_run(outdir: str | Path, formats, *, options: ExportOptions | None = None,
@@ -182,7 +223,7 @@ def export_outputs(outdir: str | Path) -> list[Path]:
 
 __all__ = [
     "FORMATS", "ExportOptions", "ExportResult", "export_run", "export_outputs",
-    "export_options_for", "parse_export", "parse_formats", "parse_origin_args", "read_run", "Run",
+    "export_options_for", "check_same_team", "parse_export", "parse_formats", "parse_origin_args", "read_run", "Run",
     "PX4_COLUMNS", "enu_to_ned_position", "enu_to_ned_vector", "enu_to_ned_yaw", "wrap_pi",
     "MAX_PIECES", "Part", "split", "window", "report_lines",
 ]

@@ -78,6 +78,40 @@ def _yaml_fragment(run: Run, opts: ExportOptions, initial: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def close_start(run: Run, initial: dict, first: dict) -> str | None:
+    """One warning line when two initial positions are closer than the safe distance.
+
+    The flight script takes off straight up from ``initial_position`` to the first reference's
+    height, all drones together, so two drones are closest on the floor: their distance there
+    is the closest they come before the plan starts. The safe distance is summary.json's
+    ``trajectory.safe_distance_m`` (the smallest over the pairs); no check without it.
+
+    Returns
+    -------
+    str or None
+        Naming the closest pair, their floor and first-reference distances, and how many pairs
+        are inside the safe distance.
+    """
+    ds = run.summary.get("trajectory", {}).get("safe_distance_m")
+    if not isinstance(ds, (int, float)) or not np.isfinite(ds) or ds <= 0 or run.n < 2:
+        return None
+    p0 = np.array([initial[n] for n in run.names], float)
+    p1 = np.array([first[n][:3] for n in run.names], float)
+    i, j = np.triu_indices(run.n, 1)
+    d0 = np.linalg.norm(p0[i] - p0[j], axis=1)
+    inside = d0 < ds * (1 - 1e-6)
+    if not inside.any():
+        return None
+    k = int(np.argmin(d0))
+    a, b = run.names[i[k]], run.names[j[k]]
+    d1 = float(np.linalg.norm(p1[i[k]] - p1[j[k]]))
+    n_in = int(inside.sum())
+    return (f"crazyswarm: initial positions closer than the safe distance {ds:g} m: {a} and "
+            f"{b} {d0[k]:.3f} m apart on the floor (first references {d1:.3f} m apart)"
+            + (f", {n_in} pairs in all" if n_in > 1 else "")
+            + "; fly_crazyswarm2.py takes them off straight up from there, all at once")
+
+
 def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None) -> tuple[list[Path], dict, list[str]]:
     """Write the uploads, the plan, the yaml fragment and the flight script.
 
@@ -142,6 +176,9 @@ def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None) -
     if low:
         warn.append(f"crazyswarm: first reference less than 0.2 m above the floor for "
                     f"{', '.join(low)}")
+    close = close_start(run, initial, first)
+    if close:
+        warn.append(close)
     info = {"n_parts": len(parts), "max_pieces": opts.max_pieces,
             "pieces_per_part": [p.n_pieces for p in parts], "match_m": match,
             "pieces": {n: len(p.x) - 1 for n, p in polys.items()}}

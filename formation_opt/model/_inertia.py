@@ -20,6 +20,13 @@ if TYPE_CHECKING:
     from ._system import KeyContext, System
 
 
+# J1 + J2 - J3 = 2 * integral(z^2 dm) >= 0 in the principal frame, with equality for a flat body
+# (thin ring, disc, plate). Values written to 4 significant digits carry up to 5e-4 relative
+# error each, so a flat body's J1 + J2 may come out up to about 1e-3 * J3 short of J3: accepted
+# (and moved onto the limit); a larger shortfall is not rounding and is refused.
+TRIANGLE_RTOL = 1e-3
+
+
 def parse_inertia(ctx: KeyContext, raw: Any, mass: float) -> np.ndarray:
     """``payload.inertia``: 3 principal values, a symmetric 3x3, or ``{box: [a, b, c]}`` (m)."""
     key = "payload.inertia"
@@ -45,9 +52,20 @@ def parse_inertia(ctx: KeyContext, raw: Any, mass: float) -> np.ndarray:
     if ev.min() <= 0:
         raise ctx.fail(key, "expected a positive definite inertia (kg m^2), principal values "
                             f"{np.round(ev, 9).tolist()}")
-    if ev[0] + ev[1] < ev[2] * (1 - 1e-9):
+    deficit = ev[2] - (ev[0] + ev[1])
+    if deficit > TRIANGLE_RTOL * ev[2]:
         raise ctx.fail(key, f"principal values {np.round(ev, 9).tolist()} break the triangle "
-                            "inequality J1 + J2 >= J3: no rigid body has this inertia")
+                            f"inequality J1 + J2 >= J3 by {deficit / ev[2]:.2%} of J3 (more than "
+                            f"the {TRIANGLE_RTOL:.1%} that rounding to 4 significant digits "
+                            "explains): no rigid body has this inertia")
+    if deficit > 0:
+        # a flat body (J1 + J2 = J3) written with rounded digits: move J3 onto the flat-body
+        # limit, just inside it, so MuJoCo's own check ("A + B >= C") passes too
+        vec = np.linalg.eigh(J)[1]
+        ev = ev.copy()
+        ev[2] = (ev[0] + ev[1]) * (1 - 1e-9)
+        J = (vec * ev) @ vec.T
+        J = 0.5 * (J + J.T)
     return J
 
 

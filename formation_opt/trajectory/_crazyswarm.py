@@ -105,12 +105,34 @@ def read_crazyswarm(path: str | os.PathLike) -> PPoly:
     return PPoly(np.moveaxis(c, -1, 0)[::-1], np.concatenate([[0.0], np.cumsum(dur)]))
 
 
-def piece_warnings(names: list[str], n_pieces: list[int]) -> list[str]:
-    """Warnings for drones whose files exceed the firmware's ~31 pieces."""
-    out = []
-    for name, k in zip(names, n_pieces):
-        if k > MAX_PIECES:
-            out.append(f"{name}: {k} polynomial pieces; the Crazyflie firmware holds about "
-                       f"{MAX_PIECES} per drone: `formation-opt export OUTDIR --format "
-                       f"crazyswarm` splits them into uploads that fit")
-    return out
+def piece_warnings(names: list[str], n_pieces: list[int], most: int = 3) -> list[str]:
+    """One warning line for the drones whose files exceed the firmware's ~31 pieces.
+
+    Parameters
+    ----------
+    names : list of str, length n
+    n_pieces : list of int, length n
+    most : int
+        How many of those drones are named (the longest files first).
+
+    Returns
+    -------
+    list of str
+        Empty, or one line with the number of drones, the largest piece count and the names of
+        the first ``most`` drones.
+    """
+    over = [(k, name) for name, k in zip(names, n_pieces) if k > MAX_PIECES]
+    if not over:
+        return []
+    over.sort(key=lambda kn: -kn[0])          # stable: mission order among equal counts
+    tail = ("splits a verified plan into uploads that fit")
+    if len(over) == 1:
+        k, name = over[0]
+        return [f"{name}: {k} polynomial pieces; the Crazyflie firmware holds about "
+                f"{MAX_PIECES} per drone: `formation-opt export OUTDIR --format crazyswarm` "
+                f"{tail}"]
+    shown = ", ".join(f"{name} {k}" for k, name in over[:most])
+    more = f", ... ({len(over)} in all)" if len(over) > most else ""
+    return [f"{len(over)} drones have more polynomial pieces than the Crazyflie firmware holds "
+            f"(about {MAX_PIECES} per drone), up to {over[0][0]} ({shown}{more}): "
+            f"`formation-opt export OUTDIR --format crazyswarm` {tail}"]
