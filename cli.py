@@ -16,7 +16,7 @@ def _add_solve(sub) -> None:
                        description="Solve the corrected eq. 8.3 for every payload waypoint, verify "
                                    "each formation against the physics and write the results.")
     p.add_argument("mission", nargs="?", default=None,
-                   help="mission YAML (default: the bundled seed chapter 8 point-mass example)")
+                   help="mission YAML (default: the bundled point-mass example of the thesis' chapter 8)")
     p.add_argument("-o", "--outdir", default="out", help="output folder (default: ./out)")
     p.add_argument("--starts", type=int, default=None,
                    help="random starts on the first waypoint and on warm-start failure "
@@ -44,7 +44,7 @@ def _add_solve(sub) -> None:
 
 def _add_calibrate(sub) -> None:
     p = sub.add_parser("calibrate", help="estimate the attachment vectors r_i from hover logs",
-                       description="Least-squares payload calibration (seed eqs. 8.4-8.11) from a "
+                       description="Least-squares payload calibration (thesis eqs. 8.4-8.11) from a "
                                    "CSV log of quasi-static hovers.")
     p.add_argument("log", help="CSV log: long format t, drone, x, y, z, x_ref, y_ref, z_ref "
                                "(or wide, see --format)")
@@ -119,7 +119,7 @@ def _add_certify(sub) -> None:
     p.add_argument("--delay", type=float, default=None, help="delay in s (default: the file's)")
     p.add_argument("--alpha", type=float, default=1.0, help="decay rate (default 1.0)")
     p.add_argument("--unit-mass", action="store_true",
-                   help="the seed's matrices without masses (default: physical, divided by m_i)")
+                   help="the thesis' matrices without masses (default: physical, divided by m_i)")
     p.add_argument("--json", default=None, help="write the JSON result here")
     p.add_argument("--report", default=None, help="write the Markdown report here")
     p.add_argument("--verify-p", default=None, metavar="FILE",

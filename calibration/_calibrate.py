@@ -14,7 +14,7 @@ from ._geometry import CalibrationError, cable_geometry, taut_mask
 from ._log import HoverLog, read_log
 from ._steady import SteadySelection, select_steady, smooth_in_windows
 
-FRAME_TEXT = ("attachment frame of seed eq. 8.7: x along p1 - p2 (attachment of drone 1 minus that "
+FRAME_TEXT = ("attachment frame of thesis eq. 8.7: x along p1 - p2 (attachment of drone 1 minus that "
               "of drone 2), z along x cross (p3 - p2), y = z cross x; r_i start at the payload COM")
 
 
@@ -167,7 +167,7 @@ def _estimate(log: HoverLog, system, sel: SteadySelection, cfg_mass: float | Non
     if taut.sum() < min_samples:
         raise CalibrationError(f"only {int(taut.sum())} steady frames have all cables taut (every "
                                "tension at least 10 % of an equal share, pulling upwards); the "
-                               "calibration needs taut cables throughout (seed §8.1.2 step 1)",
+                               "calibration needs taut cables throughout (thesis §8.1.2 step 1)",
                                Status.INSUFFICIENT_DATA)
     if slack:
         geo = cable_geometry(system, q[taut], log.references_m[m][taut])

@@ -62,7 +62,7 @@ def payload_section(result: CalibrationResult, *, frame: str = "attachment",
         "success": result.success,
         "status": result.status.value,
         "message": result.message,
-        "method": "seed eqs. 8.4-8.11 (signs of docs/model.md), weighted least squares"
+        "method": "thesis eqs. 8.4-8.11 (signs of docs/model.md), weighted least squares"
                   + ("" if est.robust == "none" else f", robust IRLS ({est.robust})"),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "log": log_name,
@@ -105,7 +105,7 @@ def payload_yaml(result: CalibrationResult, *, keep: dict | None = None, **kw) -
         sec = {**keep, **sec}
     names = result.names
     head = [
-        "# Payload calibration written by `formation-opt calibrate` (seed eqs. 8.4-8.11).",
+        "# Payload calibration written by `formation-opt calibrate` (thesis eqs. 8.4-8.11).",
         f"# attachments: r_i, payload COM -> cable attachment of drone i ({', '.join(names)}), metres,",
         f"# in {sec['frame']}.",
         "# Use: replace the `payload:` section of a system / mission file with this one. A waypoint's",

@@ -101,7 +101,7 @@ def parse_method(text: str) -> tuple[str, int | None]:
 
 def method_label(method: str, order: int | None) -> str:
     if method == "theorem4":
-        return "Theorem 4 (seed eq. 7.2)"
+        return "Theorem 4 (thesis eq. 7.2)"
     if order == 0:
         return "Jensen (Bessel-Legendre N = 0)"
     if order == 1:

@@ -12,7 +12,7 @@ from formation_opt.core import atomic_savefig
 from ._bessel_legendre import method_label
 from ._certify import Certification
 
-SEED_NOTE = ("The seed (chapter 7.3) prints diag(2.7750, 1.2750, 1.2750) for condition 7.16 with "
+SEED_NOTE = ("The thesis (chapter 7.3) prints diag(2.7750, 1.2750, 1.2750) for condition 7.16 with "
              "its gains; its own formula gives diag(3.00375, 1.50375, 1.50375). This report uses the "
              "formula. Both are positive definite.")
 
@@ -34,7 +34,7 @@ def _mat(m: np.ndarray) -> str:
 
 def convention_text(c: Certification) -> str:
     if c.convention == "unit_mass":
-        return ("unit mass: the seed's matrices of eqs. 7.23-7.25 as printed (no masses; gains are "
+        return ("unit mass: the thesis' matrices of eqs. 7.23-7.25 as printed (no masses; gains are "
                 "per unit mass)")
     return ("physical: each drone's velocity rows divided by its mass m_i ("
             + ", ".join(f"{m:g} kg" for m in c.gains.masses_kg[:6])
@@ -78,7 +78,7 @@ def markdown(c: Certification, plot_name: str | None = None) -> str:
     """The Markdown report."""
     g = c.gains
     L = []
-    L.append("# Delay certification (seed chapter 7)\n")
+    L.append("# Delay certification (thesis chapter 7)\n")
     L.append(f"**Verdict: {'CERTIFIED' if c.success else 'NOT CERTIFIED'}** at delay "
              f"h = {c.delay_s:g} s and decay rate alpha = {c.alpha:g} "
              "(condition 7.16 for every drone, a numpy-verified certificate of the "
@@ -140,7 +140,7 @@ def markdown(c: Certification, plot_name: str | None = None) -> str:
         L.append(f"Status {c.lmi.status.value}, margin t* = {_fmt(c.lmi.margin)}, max eig Phi = "
                  f"{_fmt(None if w is None else w.s_max_eig)}, verified "
                  f"{'yes' if c.lmi.verified else 'no'} ({c.lmi.solver}).\n")
-        L.append("Theorem 4 (the seed's LMI) for comparison:\n")
+        L.append("Theorem 4 (the thesis' LMI) for comparison:\n")
     L.append("## Theorem 4 LMI (eq. 7.2)\n")
     L.append("S* = [[Abar^T P + P Abar + hQ, h e^{alpha h} Abar^T P A2], [.., -hQ]], "
              "Abar = A1 + alpha I + A2 e^{alpha h}. Normalised (never a bare feasibility "
@@ -148,11 +148,11 @@ def markdown(c: Certification, plot_name: str | None = None) -> str:
     L.append("| Q | normalisation | status | margin t* | max eig S* | verified | solver |")
     L.append("|---|---|---|---|---|---|---|")
     for name, r, norm in (("free", c.lmi, "tI <= P, Q <= I, S* <= -tI"),
-                          ("I (seed)", c.lmi_q_identity, "P >= tI, S* <= -tI")):
+                          ("I (thesis)", c.lmi_q_identity, "P >= tI, S* <= -tI")):
         w = r.worst_verification()
         L.append(f"| {name} | {norm} | {r.status.value} | {_fmt(r.margin)} | "
                  f"{_fmt(None if w is None else w.s_max_eig)} | {'yes' if r.verified else 'no'} | {r.solver} |")
-    L.append("\nFixing Q = I (as the seed did) is more conservative than leaving Q free.")
+    L.append("\nFixing Q = I (as the thesis did) is more conservative than leaving Q free.")
     if c.user is not None:
         u = c.user
         L.append(f"\nUser-supplied certificate (verify-only): min eig P = {u.p_min_eig:.4g}, "

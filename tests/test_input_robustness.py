@@ -168,10 +168,10 @@ def test_yaml_alias_bomb_is_refused_before_use(tmp_path):
 
 # ----------------------------------------------------------------- 9. physical ranges
 @pytest.mark.parametrize("key, value, words", [
-    ("payload.mass", 1e308, "payload.mass: expected a value in [1e-06, 1e+05] kg, got 1e+308"),
+    ("payload.mass", 1e308, "payload.mass: expected a value in [1e-06, 100000] kg, got 1e+308"),
     ("drones.0.max_thrust", 1e300, "drones[0].max_thrust: expected a value in [0.001, 1e+06] N"),
     ("drones.1.cable_length", 1e300, "drones[1].cable_length"),
-    ("drones.2.mass", 1e-9, "drones[2].mass: expected a value in [0.001, 1e+04] kg, got 1e-09"),
+    ("drones.2.mass", 1e-9, "drones[2].mass: expected a value in [0.001, 10000] kg, got 1e-09"),
     ("constraints.min_tension", 1e300, "constraints.min_tension"),
     ("constraints.safe_distance", 1e300, "constraints.safe_distance"),
     ("mission.waypoints.0.position", [1e300, 0, 0], "mission.waypoints[0].position"),

@@ -1,5 +1,5 @@
 # Calibration example (docs/calibration.md): three drones carrying a rigid triangular board
-# (0.41 kg, like the seed's whiteboard experiment) whose centre of mass sits off the
+# (0.41 kg, like the thesis' whiteboard experiment) whose centre of mass sits off the
 # attachments' centroid and 4 cm below their plane. `payload.attachments` are the TRUE r_i
 # used by `formation-opt simulate-log` (drones 1-2-3 clockwise seen from above, so the
 # eq. 8.7 attachment frame has z up); `formation-opt calibrate` compares its estimate
@@ -20,7 +20,7 @@ constraints:
   safe_distance: 0.70
 controller:
   model: pd
-  kp: [9, 6, 9]             # seed chapter 7 gains
+  kp: [9, 6, 9]             # the thesis' chapter 7 gains
   kd: [3.75, 2.25, 2.25]
   kp_coupling: [2.25, 2.25, 2.25]
   kd_coupling: [1.05, 1.05, 1.05]

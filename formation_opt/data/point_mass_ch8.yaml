@@ -1,7 +1,7 @@
-# Seed chapter 8.3: point-mass payload carried by three identical drones (docs/model.md).
-# The seed does not state the controller gains behind its fmincon references (8.12-8.14);
+# Thesis chapter 8.3: point-mass payload carried by three identical drones (docs/model.md).
+# The thesis does not state the controller gains behind its fmincon references (8.12-8.14);
 # the chapter 7 gains are used here, so the commanded references differ from the printed ones.
-name: point-mass experiment (seed ch. 8.3)
+name: point-mass experiment (thesis ch. 8.3)
 gravity: 9.81
 drones:
   - {name: uav1, mass: 0.67, cable_length: 1.65, max_thrust: 10.0, power_coeff: 1.0}
@@ -12,7 +12,7 @@ payload:
   attachments: [[0, 0, 0], [0, 0, 0], [0, 0, 0]]   # a point mass: every cable at the COM
 constraints:
   safe_distance: 0.70
-  equal_altitude: true        # the seed's lab constraint
+  equal_altitude: true        # the thesis' lab constraint
 controller:
   model: pd
   kp: [9, 6, 9]

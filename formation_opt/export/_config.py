@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ..core import InputError
-from ..model import KeyContext
+from ..model import KeyContext, number_text
 
 FORMATS = ("ros2bag", "px4", "crazyswarm")
 SECTION_KEYS = FORMATS
@@ -126,7 +126,7 @@ def parse_export(raw: Any, source: str, names: list[str]) -> ExportOptions:
             x = ctx.number(cs[key], f"export.crazyswarm.{key}", positive=positive,
                            nonneg=not positive and key != "ground_z")
             if positive and x > 600:
-                raise ctx.fail(f"export.crazyswarm.{key}", f"expected at most 600 s, got {x:g}")
+                raise ctx.fail(f"export.crazyswarm.{key}", f"expected at most 600 s, got {number_text(x)}")
             kw[attr] = x
     if "uris" in cs:
         u = _per_drone(ctx, cs["uris"], "export.crazyswarm.uris", names)

@@ -41,6 +41,7 @@ from ._system import (
     Waypoint,
     check_drone_names,
     load_system,
+    number_text,
     read_yaml,
     short_repr,
     system_from_dict,
@@ -48,7 +49,7 @@ from ._system import (
 
 __all__ = [
     "Constraints", "Controller", "Drone", "Payload", "System", "Waypoint",
-    "load_system", "read_yaml", "system_from_dict", "KeyContext", "short_repr",
+    "load_system", "number_text", "read_yaml", "system_from_dict", "KeyContext", "short_repr",
     "check_drone_names", "NAME_PATTERN", "MAX_NAME_LENGTH", "MAX_DRONES", "MAX_WAYPOINTS",
     "RANGES",
     "FEEDFORWARD", "check_payload_inertia", "orientation_moves", "requires_inertia",

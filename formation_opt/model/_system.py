@@ -69,9 +69,18 @@ RANGES: dict[str, tuple[float, float, str]] = {
 }
 
 
+def number_text(x: float, digits: int = 4) -> str:
+    """A number for a message: whole numbers below a million in full (``100000``, not ``1e+05``),
+    others with ``digits`` significant digits."""
+    x = float(x)
+    if math.isfinite(x) and x == round(x) and abs(x) < 1e6:
+        return str(int(x))
+    return f"{x:.{digits}g}"
+
+
 def _range_txt(bounds: tuple[float, float, str]) -> str:
     lo, hi, unit = bounds
-    return f"[{lo:.4g}, {hi:.4g}]{(' ' + unit) if unit else ''}"
+    return f"[{number_text(lo)}, {number_text(hi)}]{(' ' + unit) if unit else ''}"
 
 
 def check_drone_names(names, source: str = "<system>") -> list[str]:
@@ -160,7 +169,7 @@ class Constraints:
     safe_distance_m : ndarray, shape (n, n)
         Symmetric, zero diagonal: the minimum distance between drones i and j.
     equal_altitude : bool
-        All drones at one altitude (the seed's lab constraint).
+        All drones at one altitude (the thesis' lab constraint).
     min_altitude_m, max_altitude_m : float or None
         Bounds on the drones' z.
     min_tension_n : float
@@ -332,7 +341,7 @@ class KeyContext:
         bad = (a < lo) | (a > hi)
         if np.any(bad):
             x = float(np.asarray(a)[bad].flat[0])
-            raise self.fail(key, f"expected a value in {_range_txt(RANGES[bounds])}, got {x:.4g}")
+            raise self.fail(key, f"expected a value in {_range_txt(RANGES[bounds])}, got {number_text(x)}")
         return a
 
     def array(self, value: Any, key: str, shape: tuple[int, ...] | None = None,
@@ -465,7 +474,8 @@ def _pair_matrix(ctx: KeyContext, value: Any, key: str, n: int, bounds: str) -> 
     else:
         m = ctx.array(value, key, bounds=bounds)
         if m.shape != (n, n):
-            raise ctx.fail(key, f"expected a scalar or an {n} x {n} matrix, got shape {m.shape}")
+            raise ctx.fail(key, f"expected a scalar or a matrix of {n} x {n} entries (one row "
+                                f"per drone), got shape {m.shape}")
         if not np.allclose(m, m.T):
             raise ctx.fail(key, "expected a symmetric matrix")
         if (m < 0).any():
@@ -492,7 +502,7 @@ def _parse_constraints(ctx: KeyContext, raw: Any, n: int) -> Constraints:
     margin = ctx.number(c.get("thrust_margin", 1.0), "constraints.thrust_margin", positive=True)
     if margin > 1.0:
         raise ctx.fail("constraints.thrust_margin", f"expected a fraction of max_thrust in (0, 1], "
-                                                    f"got {margin:g}")
+                                                    f"got {number_text(margin)}")
     clear = ctx.number(c.get("cable_clearance", DEFAULT_CABLE_CLEARANCE_M),
                        "constraints.cable_clearance", nonneg=True, bounds="safe_distance")
     if "rotor_radius" in c:
