@@ -145,3 +145,14 @@ def test_piece_warning_is_one_line_for_the_team():
                                           "holds about 31 per drone: `formation-opt export "
                                           "OUTDIR --format crazyswarm` splits a verified plan "
                                           "into uploads that fit"]
+
+
+def test_px4_origin_warning_names_a_few_drones(tmp_path):
+    from formation_opt.export import export_run
+
+    out = _outdir(tmp_path, _ring(20))
+    res = export_run(out, "px4", origins={"uav1": np.zeros(3)})
+    (w,) = [w for w in res.warnings if "no local origin" in w]
+    assert "19 of the 20 drones (uav2, uav3, uav4, ...)" in w and "uav5" not in w
+    (w,) = [w for w in export_run(out, "px4").warnings if "no local origin" in w]
+    assert "any of the 20 drones" in w

@@ -75,7 +75,13 @@ def export_px4(run: Run, folder: Path, origins: dict, file_names: dict) -> tuple
     files, warn = [], []
     missing = [n for n in run.names if n not in origins]
     if missing:
-        warn.append(f"px4: no local origin given for {', '.join(missing)}: the world origin is "
+        if len(missing) == run.n and run.n > 3:
+            who = f"any of the {run.n} drones"
+        elif len(missing) > 3:
+            who = f"{len(missing)} of the {run.n} drones ({', '.join(missing[:3])}, ...)"
+        else:
+            who = ", ".join(missing)
+        warn.append(f"px4: no local origin given for {who}: the world origin is "
                     "used (set export.px4.origins or --origin NAME=X,Y,Z when each vehicle's "
                     "estimator has its own origin)")
     for i, name in enumerate(run.names):
