@@ -180,6 +180,19 @@ def test_warm_comparison_policy():
     assert sol.solve([0.31, 0, 0.6], warm=a, refresh=0).n_starts == 1  # explicit: obeyed
 
 
+def test_a_turn_of_exactly_refresh_angle_deg_is_compared():
+    """The README's "turned at least 5 degrees": a waypoint given as rpy [0, 5, 0] after a
+    level one is exactly 5 degrees (hand: a single-axis rotation), so it gets the fresh start;
+    4.9 degrees does not. (arccos of the trace made it 4.9999999999998 degrees, no comparison.)"""
+    s = fo.load_system(DATA / "rigid_plate_4.yaml")
+    sol = fo.FormationSolver(s)
+    pos = np.array([0.0, 0.0, 1.0])
+    a = sol.solve(pos)
+    assert sol.solve(pos, fo.rpy_to_matrix([0.0, 4.9, 0.0]), warm=a).n_starts == 1
+    sol.solve(pos)                                  # compared at the level pose again
+    assert sol.solve(pos, fo.rpy_to_matrix([0.0, 5.0, 0.0]), warm=a).n_starts == 2
+
+
 def test_growth_round_cap_gives_a_clean_not_converged_result():
     """Point mass from an empty active set: the optimum breaks a left-out pair (hand reason: all
     three cables would hang vertically above one point), and with no growth round allowed the

@@ -11,6 +11,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ..core import IPOPT_STATUS, SQP_STATUS, InputError, Progress, Status, map_status, note
 from ..model import (
@@ -38,6 +39,9 @@ from ._rows import RowsMixin
 from ._spread import SPREAD_PAIR_FACTOR
 from ._starts import StartsMixin
 from ._verify import verify_formation
+
+REFRESH_RTOL = 1e-9    # a move or turn within this (relative) of refresh_distance_m /
+                       # refresh_angle_deg counts as reaching it
 
 
 class FormationSolver(StartsMixin, RowsMixin):
@@ -415,9 +419,13 @@ class FormationSolver(StartsMixin, RowsMixin):
         o = self.options
         if self._compared is not None and o.refresh_every > 1:
             p0, R0, since = self._compared
-            turn = np.degrees(np.arccos(np.clip((np.trace(R @ R0.T) - 1.0) / 2.0, -1.0, 1.0)))
-            if (np.linalg.norm(pos - p0) < o.refresh_distance_m and turn < o.refresh_angle_deg
-                    and since + 1 < o.refresh_every):
+            # "at least 5 degrees" holds for a pose given as 5 degrees: arccos of the trace
+            # lost it to rounding (4.9999999999998 degrees for rpy [0, 5, 0]); scipy's rotation
+            # magnitude is accurate near zero, and a relative 1e-9 absorbs what is left
+            turn = float(np.degrees(Rotation.from_matrix(R @ R0.T).magnitude()))
+            near = 1.0 - REFRESH_RTOL
+            if (np.linalg.norm(pos - p0) < o.refresh_distance_m * near
+                    and turn < o.refresh_angle_deg * near and since + 1 < o.refresh_every):
                 self._compared = (p0, R0, since + 1)
                 return 0
         self._compared = (pos, R, 0)
