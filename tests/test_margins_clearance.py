@@ -179,3 +179,29 @@ def test_dense_check_clearance_agrees_with_the_files(tmp_path):
     gap = min(_brute_point_segment(low[k], hook[k], high[k], 2001) - 0.15 for k in range(len(pl)))
     assert rep["min_cable_clearance_m"] == pytest.approx(gap, abs=1e-5)
     assert gap >= 0.05 - 0.005                      # within distance_tol of the clearance
+
+
+def test_clearance_rows_re_solve_only_the_candidates_that_broke_them():
+    """A 12-drone ring (cables alternating 1.0 / 1.5 m, the default 0.05 m cable clearance):
+    cables come close in many candidates. The rows of the pairs that came close are added and
+    only those candidates are solved again; before, each of 10 such rounds re-ran the whole
+    48-start multistart (480 IPOPT runs, 22-36 s; now 50). The answer keeps every cable pair
+    0.05 m apart (the segment distances minimised here) and the payload balanced."""
+    from conftest import ring_team_data
+
+    data = ring_team_data(12, lengths_m=[1.0, 1.5] * 6)
+    system = fo.system_from_dict(data, source="ring12.yaml")
+    sol = fo.FormationSolver(system, fo.SolverOptions(seed=0))
+    runs = []
+    sol.on_solve = lambda: runs.append(1)
+    centre = np.array([0.0, 0.0, 1.5])
+    r = sol.solve(centre)
+    assert r.success
+    assert len(runs) < 2 * sol.options.starts_for(12)          # not a multistart per round
+    p = centre + np.array(data["payload"]["attachments"])
+    q = r.positions_m
+    worst = min(_brute_segment_segment(p[i], q[i], p[j], q[j])
+                for i in range(12) for j in range(i + 1, 12))
+    assert worst >= 0.05 - 1e-6
+    f = r.tensions_n[:, None] * (q - p) / np.linalg.norm(q - p, axis=1)[:, None]
+    assert np.abs(f.sum(axis=0) - [0.0, 0.0, 0.25 * 12 * 9.81]).max() < 1e-6

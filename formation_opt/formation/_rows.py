@@ -63,21 +63,25 @@ class RowsMixin:
         (the new rows' are zero; at the generated n = 100 ring 18 IPOPT iterations instead of
         about 80 from its own start, and lower; docs/performance.md) when the broken pairs are
         still at least ``WARM_REGROW_RATIO`` of their distance apart, else (or if the warm
-        solve fails) from its own start; a small team's cold from where it stopped. The others
-        are kept as they are.
+        solve fails) from its own start; a small team's cold from where it stopped (from its
+        own start if that fails). The others
+        are kept as they are. An attempt whose cables came too close gets the cable-clearance
+        rows of the pairs that came close in it the same way, for every team size (a 12-drone
+        ring needed 12 such rounds, and each had re-run the whole 48-start multistart: 21 s
+        for one waypoint, docs/performance.md).
         """
-        if self.safe_pairs is None:
-            return
         large = self.system.n > self.options.large_team
         check_clearance = (self.system.constraints.cable_clearance_m > 0
                            or np.any(self.system.rotor_radii_m))
+        if self.safe_pairs is None and not check_clearance:
+            return
         for rnd in range(max_rounds + 1):
             redo, new, new_clr, close = [], set(), set(), {}
             for k, a in enumerate(attempts):
                 if a.physics is None:
                     continue
                 add, add_clr = set(), set()
-                if "safe_distance" in a.verification.failed:
+                if self.safe_pairs is not None and "safe_distance" in a.verification.failed:
                     # large teams: a wider margin, so that fewer rounds (rebuilds) are needed
                     add = close_left_out(self.system, a.physics.positions_m, self.safe_pairs,
                                          self.reach_pairs, 1.6 if large else GROW_FACTOR)
@@ -101,7 +105,8 @@ class RowsMixin:
                                     f"still broke a safe distance or cable clearance without an "
                                     f"NLP row")
                 return
-            self.safe_pairs |= new
+            if new:
+                self.safe_pairs |= new
             self.clearance_pairs |= new_clr
             old_nlp, self.nlp = self.nlp, self._build()
             if self._progress is not None and self._progress.total is not None:
@@ -109,7 +114,14 @@ class RowsMixin:
             for k in redo:
                 a = attempts[k]
                 if not large:
-                    attempts[k] = self._run("cold", a.x, par, origin=a.origin)
+                    b = self._run("cold", a.x, par, origin=a.origin)
+                    if not b.status.success and a.x0 is not None:
+                        # (where it stopped can be degenerate for the new rows, e.g. a drone
+                        # exactly on another cable): from its own start, with the rows
+                        b = self._run("cold", a.x0, par, origin=a.origin)
+                    if a.x0 is not None:     # its own start stays its start
+                        b.x0 = a.x0
+                    attempts[k] = b
                     continue
                 b = None
                 if close[k] >= WARM_REGROW_RATIO or a.x0 is None:
