@@ -9,6 +9,7 @@ since) are removed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -96,10 +97,22 @@ def run_solve(args: argparse.Namespace) -> int:
         extra: dict = {}
         traj_report = None
         if mission.success and topts is not None:
-            est = (n_wp - 1) * max(topts.intermediate, 1) or None
+            # the continuation's formations, and with trajectory.dynamic the dynamic ones
+            # (interior points of max(6, intermediate // 2 + 2), see trajectory._dynamic)
+            per = max(topts.intermediate, 1) + (max(6, topts.intermediate // 2 + 2) - 2
+                                                if topts.dynamic else 0)
+            est = (n_wp - 1) * per or None
             with Progress("solve: trajectory", est, enabled=not quiet) as prog:
                 solver.on_solve = prog.update
                 traj_report = write_trajectories(system, mission, out, solver=solver, plot=plot)
+            if traj_report.replaced_waypoints:
+                # the trajectory flies through formations that replaced the mission's at some
+                # waypoints (another branch than the path arrives at): write those
+                mission = dataclasses.replace(
+                    mission, formations=traj_report.trajectory.waypoint_formations)
+                if plot:
+                    out.wait()     # the first formations.png is drawn before it is replaced
+                    stage_formations_figure(system, mission, out)
         solver.on_solve = None
         if traj_report is not None:
             extra["trajectory"] = traj_report.to_dict()

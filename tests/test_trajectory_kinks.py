@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 import formation_opt as fo
 from conftest import ring_team_data
-from formation_opt.trajectory._build import continue_segment
+from formation_opt.trajectory._continuation import continue_segment
 from formation_opt.trajectory._kinks import smooth_kinked_path
 
 N = 22
@@ -116,3 +116,57 @@ def test_smoothing_is_not_tried_across_a_branch_switch_or_with_altitude_constrai
     info = smooth_kinked_path(level, path, 0.005, 0.01)
     assert info["cause"] == "altitude" and path.samples is None
     assert info["spline_shortfall_m"] > 0.005
+
+
+def test_a_waypoint_formation_on_another_branch_is_replaced_by_the_arrival(tmp_path):
+    """14-drone ring pitching 5 degrees in place (8 starts, seed 0): the mission's formation at
+    the second waypoint, solved from the first waypoint, is on another branch than the one the
+    continuation arrives at (the premise, computed here: a cable turns by more than 0.25 between
+    them). `solve` flies to the arrival's formation and writes it to formations.csv; checked from
+    the files with numpy: balance, cable lengths, distances, and the trajectory ending there."""
+    import json
+
+    import yaml
+
+    import cli
+
+    data = ring_team_data(14)
+    data["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.5]},
+                                     {"t": 6.0, "position": [0.0, 0.0, 1.5],
+                                      "rpy_deg": [0.0, 5.0, 0.0]}]}
+    path = tmp_path / "ring14.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    out = tmp_path / "out"
+    assert cli.main(["solve", str(path), "-o", str(out), "--starts", "8", "--seed", "0",
+                     "--no-plot", "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert [r["waypoint"] for r in summary["trajectory"]["replaced_waypoints"]] == [1]
+    forms = pd.read_csv(out / "formations.csv")
+    w1 = forms[forms["waypoint"] == 1]
+    q = w1[["x", "y", "z"]].to_numpy()
+    T = w1["tension"].to_numpy()
+    R = Rotation.from_euler("xyz", [0.0, 5.0, 0.0], degrees=True).as_matrix()
+    r = np.array(data["payload"]["attachments"])
+    centre = np.array([0.0, 0.0, 1.5])
+    p = centre + r @ R.T
+    c = q - p
+    lengths = np.linalg.norm(c, axis=1)
+    assert np.abs(lengths - np.linspace(1.0, 1.5, 14)).max() < 1e-6
+    i, j = np.triu_indices(14, 1)
+    assert np.linalg.norm(q[i] - q[j], axis=1).min() >= 0.7 - 1e-6
+    f = T[:, None] * c / lengths[:, None]
+    weight = 0.25 * 14 * G
+    assert np.abs(f.sum(axis=0) - [0.0, 0.0, weight]).max() < 1e-6 * weight
+    assert np.abs(np.cross(p - centre, f).sum(axis=0)).max() < 1e-6 * weight
+    assert T.min() >= -1e-9
+    # the trajectory ends at this formation (integral controller: reference = drone)
+    traj = pd.read_csv(out / "trajectory.csv")
+    last = traj[traj["t"] == traj["t"].max()][["x", "y", "z"]].to_numpy()
+    assert np.abs(last - q).max() < 1e-6
+    # the premise: the mission's own formation there is another branch
+    system = fo.system_from_dict(data, source="ring14.yaml")
+    mission = fo.solve_mission(system, fo.SolverOptions(seed=0, starts=8))
+    qm = mission.formations[1].positions_m
+    turn = np.linalg.norm((qm - p) / np.linalg.norm(qm - p, axis=1)[:, None]
+                          - c / lengths[:, None], axis=1)
+    assert turn.max() > 0.25

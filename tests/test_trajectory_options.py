@@ -223,7 +223,26 @@ def test_branch_switch_is_flagged(tmp_path):
             break
     assert other is not None
     swapped = replace(mission, formations=[mission.formations[0], other])
-    rep = write_trajectories(system, swapped, tmp_path, solver=solver)
+    # the continuation arrives at the mission's own azimuth, not at the swapped one: the
+    # formation it arrives at replaces the swapped one, and the trajectory is flyable
+    rep = write_trajectories(system, swapped, tmp_path / "a", solver=solver)
+    assert rep.success, rep.message
+    assert [r["waypoint"] for r in rep.replaced_waypoints] == [1]
+    arrival = rep.trajectory.waypoint_formations[1]
+    assert np.abs(arrival.positions_m - f1.positions_m).max() < 1e-4
+    assert arrival.cost_w == pytest.approx(other.cost_w, rel=1e-6)      # equally cheap
+    assert any("another branch" in w for w in rep.warnings)
+    # when no formation at the waypoint continues the path (its solve fails here), the
+    # switch is flagged
+    solve = solver.solve
+
+    def no_arrival(pos, R=None, **kw):
+        r = solve(pos, R, **kw)
+        at_end = np.allclose(pos, f1.position_m) and kw.get("refresh") == 0
+        return replace(r, success=False) if at_end else r
+
+    solver.solve = no_arrival
+    rep = write_trajectories(system, swapped, tmp_path / "b", solver=solver)
     assert not rep.success
     sw = [v for v in rep.violations if v["check"] == "branch_switch"]
     assert sw and sw[0]["t_end"] <= rep.waypoint_times_s[-1] + 1e-9 and sw[0]["drones"]

@@ -6,7 +6,8 @@ Between waypoints k and k+1 the payload pose follows one rest-to-rest timing law
 interpolation of two formations is not a valid formation in between (cable lengths, safe
 distance), so verified formations are solved along the path by continuation (warm started at
 ``intermediate`` interior values of ``s``; refined where a formation jumps), and each drone's
-reference ``r_i(s)`` is interpolated through them (a quintic spline in ``s``). The reference in
+reference ``r_i(s)`` is interpolated through them (a quintic spline in ``s``; :mod:`._continuation`,
+and a smooth balanced path where they kink, :mod:`._kinks`). The reference in
 time, ``r_i(s(tau))``, is then approximated by degree-7 Hermite pieces (value, velocity,
 acceleration and jerk matched at the piece knots, so C3 and exactly at rest at every waypoint
 for ``min_snap``; ``scipy.interpolate.BPoly.from_derivatives``, held as ``PPoly``). A segment is stretched (``T_k`` increased; later waypoints shift) when the
@@ -26,12 +27,12 @@ import numpy as np
 from scipy.interpolate import PPoly
 from scipy.optimize import brentq
 
-from ..formation import FormationResult, FormationSolver, MissionResult
-from ..model import System, attachment_points, matrix_to_rpy
+from ..formation import FormationSolver, MissionResult
+from ..model import System, matrix_to_rpy
+from ._continuation import JUMP_TOL, SegmentPath, continue_segment, hold_path  # noqa: F401 (re-exported)
 from ._kinks import smooth_kinked_path
 from ._options import TrajectoryOptions, check_sample_budget
 from ._polynomial import (
-    PosePath,
     compose_law,
     hermite_pieces,
     join,
@@ -41,144 +42,7 @@ from ._polynomial import (
     to_seconds,
 )
 
-JUMP_TOL = 0.25          # largest change of a cable's unit vector between continuation samples
-REFINE_DEPTH = 3         # bisection levels tried on a jump before calling it a branch switch
 STRETCH_MARGIN = 1.002   # stretched segments get this much slack over the binding limit
-
-
-# --------------------------------------------------------------------------- continuation
-@dataclass(eq=False)
-class SegmentPath:
-    """Verified formations along one segment's path parameter.
-
-    Attributes
-    ----------
-    index : int
-    pose : PosePath
-    s : ndarray, shape (M,)
-        Path parameters of the kept formations (0 and 1 included).
-    formations : list of FormationResult
-        Verified formations at ``s`` (the mission's at 0 and 1).
-    failed_s : list of float
-        Path parameters where no verified formation was found.
-    switches : list of dict
-        Jumps between neighbouring formations that refinement did not resolve.
-    solves : int
-    samples : dict or None
-        What the references are fitted to when not the formations themselves (a quasi-static
-        segment whose formations kink, :mod:`._kinks`): ``s`` (K,), ``positions_m``,
-        ``references_m`` and ``thrusts_n`` (K, n, 3).
-    """
-
-    index: int
-    pose: PosePath
-    s: np.ndarray
-    formations: list[FormationResult]
-    failed_s: list[float] = field(default_factory=list)
-    switches: list[dict] = field(default_factory=list)
-    solves: int = 0
-    samples: dict | None = None
-
-    @property
-    def fit_s(self) -> np.ndarray:
-        """Path parameters of the samples the references are fitted to, shape (K,)."""
-        return self.s if self.samples is None else self.samples["s"]
-
-    def fit_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(references_m, positions_m, thrusts_n)`` at :attr:`fit_s`, each (K, n, 3)."""
-        if self.samples is not None:
-            return (self.samples["references_m"], self.samples["positions_m"],
-                    self.samples["thrusts_n"])
-        return tuple(np.stack([getattr(f, k) for f in self.formations])
-                     for k in ("references_m", "positions_m", "thrusts_n"))
-
-
-def _cable_dirs(system: System, f: FormationResult) -> np.ndarray:
-    p = attachment_points(system, f.position_m, f.rotation)
-    return (f.positions_m - p) / system.cable_lengths_m[:, None]
-
-
-def _jump(system: System, a: FormationResult, b: FormationResult) -> np.ndarray:
-    """Per-drone change of the cable unit vector between two formations, shape (n,)."""
-    return np.linalg.norm(_cable_dirs(system, b) - _cable_dirs(system, a), axis=1)
-
-
-def continue_segment(solver: FormationSolver, index: int, f0: FormationResult,
-                     f1: FormationResult, intermediate: int) -> SegmentPath:
-    """Warm-started formations along the payload path from ``f0`` to ``f1``.
-
-    Parameters
-    ----------
-    solver : FormationSolver
-    index : int
-        Segment index (for messages).
-    f0, f1 : FormationResult
-        Verified formations at the segment's ends (the mission's).
-    intermediate : int
-        Interior samples, equally spaced in ``s``; pairs whose cables turn by more than
-        ``JUMP_TOL`` are bisected up to ``REFINE_DEPTH`` times.
-
-    Returns
-    -------
-    SegmentPath
-    """
-    system = solver.system
-    pose = PosePath.between(f0.position_m, f0.rotation, f1.position_m, f1.rotation)
-    path = SegmentPath(index, pose, np.zeros(0), [])
-    # the run's seed (``--seed`` -> SolverOptions.seed) and the segment index: reproducible,
-    # independent per segment, and a different seed gives different fallback starts
-    rng = np.random.default_rng(np.random.SeedSequence(solver.options.seed, spawn_key=(index,)))
-
-    def solve_at(s: float, warm: FormationResult) -> FormationResult | None:
-        path.solves += 1
-        pos, R = pose.position(s), pose.rotation(s)[0]
-        # refresh=0: stay on the branch being followed (no fresh-start comparison); a failed
-        # warm start still falls back to the solver's multistart
-        r = solver.solve(pos, R, warm=warm, rng=rng, previous_positions_m=warm.positions_m,
-                         refresh=0)
-        if r.success:
-            return r
-        path.failed_s.append(float(s))
-        return None
-
-    pts: list[tuple[float, FormationResult]] = [(0.0, f0)]
-    prev = f0
-    for s in np.linspace(0.0, 1.0, intermediate + 2)[1:-1]:
-        r = solve_at(float(s), prev)
-        if r is not None:
-            pts.append((float(s), r))
-            prev = r
-    pts.append((1.0, f1))
-
-    # refine jumps by bisection, warm starting from the left neighbour
-    for _depth in range(REFINE_DEPTH):
-        out = [pts[0]]
-        changed = False
-        for (sa, fa), (sb, fb) in zip(pts[:-1], pts[1:]):
-            if _jump(system, fa, fb).max() > JUMP_TOL and sb - sa > 1e-4:
-                sm = 0.5 * (sa + sb)
-                r = solve_at(sm, fa)
-                if r is not None:
-                    out.append((sm, r))
-                    changed = True
-            out.append((sb, fb))
-        pts = out
-        if not changed:
-            break
-    for (sa, fa), (sb, fb) in zip(pts[:-1], pts[1:]):
-        j = _jump(system, fa, fb)
-        if j.max() > JUMP_TOL:
-            path.switches.append({"s": (sa, sb), "drones": [int(i) for i in np.flatnonzero(j > JUMP_TOL)],
-                                  "value": float(j.max())})
-    path.s = np.array([p[0] for p in pts])
-    path.formations = [p[1] for p in pts]
-    return path
-
-
-def hold_path(f0: FormationResult) -> SegmentPath:
-    """The degenerate 'segment' of a one-waypoint mission: the formation held."""
-    pose = PosePath.between(f0.position_m, f0.rotation, f0.position_m, f0.rotation)
-    return SegmentPath(0, pose, np.array([0.0, 1.0]), [f0, f0])
 
 
 # --------------------------------------------------------------------------- fitting
@@ -347,6 +211,13 @@ class Trajectory:
     smoothed : list of dict
         Quasi-static segments whose spline through the formations left the constraints
         (:func:`._kinks.smooth_kinked_path`).
+    replaced_waypoints : list of dict
+        Waypoints whose mission formation was on another branch than the one the continuation
+        arrived at, and was replaced by it: ``waypoint``, ``cost_w`` (the arrival's),
+        ``mission_cost_w``.
+    waypoint_formations : list of FormationResult
+        The formations the trajectory flies through at the waypoints (the mission's, except
+        the replaced ones).
     """
 
     system: System
@@ -360,6 +231,8 @@ class Trajectory:
     timings: dict
     dynamic: dict = field(default_factory=dict)   # summary of the dynamic step (empty: off)
     smoothed: list[dict] = field(default_factory=list)
+    replaced_waypoints: list[dict] = field(default_factory=list)
+    waypoint_formations: list = field(default_factory=list)
 
     @property
     def drones(self) -> list[PPoly]:
@@ -413,6 +286,7 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
     if not mission.success:
         raise ValueError("the mission has failed waypoints")
     forms = mission.formations
+    replaced: list[dict] = []
     t_cont = time.perf_counter()
     hold = len(forms) == 1
     if hold:
@@ -424,8 +298,14 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
             from tqdm import tqdm
             bar = tqdm(total=len(forms) - 1, desc="continuation", unit="seg", leave=False)
         paths = []
+        forms = list(forms)
         for k in range(len(forms) - 1):
             paths.append(continue_segment(solver, k, forms[k], forms[k + 1], opts.intermediate))
+            arrival = paths[-1].arrival
+            if arrival is not None:        # the next segment starts where this one arrived
+                replaced.append({"waypoint": k + 1, "cost_w": float(arrival.cost_w),
+                                 "mission_cost_w": float(forms[k + 1].cost_w)})
+                forms[k + 1] = arrival
             if bar is not None:
                 bar.update(1)
         if bar is not None:
@@ -462,7 +342,10 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
         fits[k].t_start = fits[k - 1].t_start + fits[k - 1].T
     t_dyn = time.perf_counter()
     dyn_info: dict = {}
-    if opts.dynamic and not hold:
+    # a branch switch or a failed formation along the quasi-static path fails the dense check
+    # whatever the dynamic step does, and it would spend minutes on it (12 min at 20 drones)
+    broken = [p.index for p in paths if p.switches or p.failed_s]
+    if opts.dynamic and not hold and not broken:
         from ._dynamic import apply_dynamic, dynamic_settings
         dyn_info = apply_dynamic(system, solver, fits, opts,
                                  dynamic if dynamic is not None else dynamic_settings(system),
@@ -476,6 +359,17 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
         k = int(np.argmax([f.fit_error for f in fits]))
         warnings.append(f"segment {k}: polynomial fit error {worst_fit * 1000:.2g} mm exceeds "
                         f"fit_tol ({opts.fit_tol * 1000:.2g} mm); raise pieces_per_segment")
+    if opts.dynamic and not hold and broken:
+        warnings.append(f"dynamic formations skipped: the quasi-static path already breaks "
+                        f"(a branch switch or a failed formation in segment"
+                        f"{'s' if len(broken) > 1 else ''} {', '.join(map(str, broken))}); "
+                        f"the references are quasi-static and will not pass the dense check")
+    for r in replaced:
+        d = r["cost_w"] / r["mission_cost_w"] - 1.0
+        warnings.append(f"waypoint {r['waypoint']}: the mission's formation ({r['mission_cost_w']:.2f} W) "
+                        f"is on another branch than the one the path arrives at; the trajectory "
+                        f"flies through the arrival's formation instead ({r['cost_w']:.2f} W, "
+                        f"{d * 100:+.2f} %), which replaces it in the outputs")
     for info in smoothed:        # branch switches and failed formations have their own reports
         if info.get("cause") in ("altitude", "no_smooth_path"):
             warnings.append(f"segment {info['segment']}: the spline through the formations "
@@ -498,4 +392,4 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
             warnings.append(f"{dyn_info['failed']} dynamic formations failed (flagged as "
                             "'formation' violations)")
     return Trajectory(system, opts, fits, references, float(mission.times_s[0]), stretched,
-                      warnings, hold, timings, dyn_info, smoothed)
+                      warnings, hold, timings, dyn_info, smoothed, replaced, list(forms))

@@ -101,6 +101,11 @@ class TrajectoryReport:
     stretched_segments : list of dict
         ``segment``, ``from_waypoint``, ``to_waypoint``, ``original_duration_s``,
         ``new_duration_s``, ``limit`` ("max_speed", "max_accel" or "max_thrust").
+    replaced_waypoints : list of dict
+        Waypoints whose mission formation was on another branch than the continuation arrived
+        at and was replaced by the arrival (``waypoint``, ``cost_w``, ``mission_cost_w``; the
+        replaced formations are in ``trajectory.waypoint_formations`` and, through the CLI, in
+        formations.csv).
     smoothed_segments : list of dict
         Quasi-static segments whose spline through the solved formations left the safe
         distance or a cable length (``spline_shortfall_m``, ``spline_cable_error_m``): with
@@ -153,6 +158,7 @@ class TrajectoryReport:
     removed_files: list[str] = field(default_factory=list)
     stretched_segments: list[dict] = field(default_factory=list)
     smoothed_segments: list[dict] = field(default_factory=list)
+    replaced_waypoints: list[dict] = field(default_factory=list)
     violations: list[dict] = field(default_factory=list)
     n_violations: int = 0
     min_distance_m: float = float("nan")
@@ -835,7 +841,8 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     return TrajectoryReport(
         success=ok, status=check_status(ok), message=msg,
         files=[str(f) for f in files],
-        stretched_segments=traj.stretched, smoothed_segments=traj.smoothed, violations=viol, n_violations=total,
+        stretched_segments=traj.stretched, smoothed_segments=traj.smoothed,
+        replaced_waypoints=traj.replaced_waypoints, violations=viol, n_violations=total,
         diagnosis=diagnosis,
         max_fit_error_m=float(max(f.fit_error for f in traj.segments)), n_pieces=n_pieces,
         n_samples=len(t), warnings=warnings, duration_s=traj.duration,

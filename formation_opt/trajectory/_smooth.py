@@ -170,7 +170,8 @@ def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
 
     cands = []
     for deg in SMOOTH_DEGREES:
-        for inertial in (False, True):
+        # (no inertial wrench, at rest or for a point mass: the second variant is the first)
+        for inertial in (False, True) if Wdk.shape[1] else (False,):
             m = max(0, min(deg - 1, len(sk) - 2 - (Wdk.shape[1] if inertial else 0)))
             V = (sk * (1 - sk))[:, None] * P.legvander(2 * sk - 1, m - 1) if m else np.zeros((len(sk), 0))
             Vf = (s * (1 - s))[:, None] * P.legvander(2 * s - 1, m - 1) if m else np.zeros((len(s), 0))
