@@ -249,6 +249,19 @@ def test_progress_estimate_leaves_the_first_items_setup_out(monkeypatch):
         "formation (20 drones): estimated 2.7 min in all (2 of about 64 IPOPT runs in 1.7 min)"]
 
 
+def test_progress_past_its_plan_says_so(monkeypatch):
+    """Growth rounds re-solve some starts: 70 runs of a 64-run plan are not "70/64"."""
+    clock = {"t": 0.0}
+    monkeypatch.setattr(_progress.time, "perf_counter", lambda: clock["t"])
+    log = io.StringIO()
+    with Progress("solve: formations", 64, stream=log) as p:
+        for _ in range(70):
+            clock["t"] += 1.0
+            p.update()
+    last = log.getvalue().splitlines()[-1]
+    assert last == "solve: formations: 70 solves (about 64 planned), 70 s"
+
+
 def test_progress_on_a_terminal_is_a_bar(monkeypatch):
     class Tty(io.StringIO):
         def isatty(self):

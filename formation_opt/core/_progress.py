@@ -114,6 +114,8 @@ class Progress:
         now = time.perf_counter()
         elapsed = now - self.t0
         if self._bar is not None:
+            if self.total and self.done > self.total:   # more than planned (re-solves): grow
+                self._bar.total = self.done
             self._bar.update(k)
             if self.failed:
                 self._bar.set_postfix(failed=self.failed)
@@ -131,10 +133,12 @@ class Progress:
             est = self.estimate_s()
             if est is not None and self.done < self.total:
                 left = f", about {format_duration(max(est - elapsed, 0.0))} left"
-            total = f"/{self.total}" if self.total else ""
+            count = f"{self.done}/{self.total} {self.unit}" if self.total else f"{self.done} {self.unit}"
+            if self.total and self.done > self.total:
+                # the plan was low (growth rounds, refinements): say so instead of "130/64"
+                count = f"{self.done} {self.unit} (about {self.total} planned)"
             bad = f", {self.failed} failed" if self.failed else ""
-            note(f"{self.desc}: {self.done}{total} {self.unit}{bad}, {format_duration(elapsed)}"
-                 f"{left}", self.stream)
+            note(f"{self.desc}: {count}{bad}, {format_duration(elapsed)}{left}", self.stream)
 
     def close(self) -> None:
         if self._bar is not None:
