@@ -195,6 +195,66 @@ def initial_drones(system: System, refs: References, perturb_m: float,
     return q
 
 
+def pretension(model, data, tension_n: np.ndarray, n_iter: int = 3) -> np.ndarray:
+    """Stretch each cable to the length at which MuJoCo's soft limit carries ``tension_n``.
+
+    MuJoCo's tendon limit is a soft constraint: at rest (zero velocity, the loads balanced)
+    its row's force is ``f = K imp s / R`` for a stretch ``s`` past the limit (from the
+    reference acceleration ``a_ref = -B v - K imp r``, ``r = -s``, and ``f = (A + R)^-1
+    (a_ref - a_0)`` with ``a_0 = -A f``), so a cable that starts exactly at its length
+    carries nothing: its row is inactive for the first physics step, the payload falls for
+    that step, and the limit then engages with a jolt (about twice the static tension). Each
+    drone is moved out along its cable by ``s_i = R_i T_i / (K_i imp_i)`` (about 0.1-1 um
+    under the bundled loads), read from MuJoCo's own ``efc_KBIP`` and ``efc_R``; three
+    passes settle the dependence of ``imp`` and ``R`` on the configuration.
+
+    Parameters
+    ----------
+    model, data : mujoco.MjModel, mujoco.MjData
+        The model of :func:`build_mjcf` after ``mj_forward`` (drones ``drone<i>``, sites
+        ``drone<i>`` and ``att<i>``, tendons ``cable<i>``); changed in place.
+    tension_n : ndarray, shape (n,)
+        The cables' tensions at the start (0: leave that cable alone).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The stretches applied (m).
+    """
+    import mujoco
+
+    n = len(tension_n)
+    stretch = np.zeros(n)
+    pull = np.asarray(tension_n, float) > 0
+    if not pull.any():
+        return stretch
+    tid = np.array([model.tendon(f"cable{i}").id for i in range(n)])
+    ten_of = np.full(model.ntendon, -1)
+    ten_of[tid] = np.arange(n)
+    qadr = np.array([model.jnt_qposadr[model.body_jntadr[model.body(f"drone{i}").id]]
+                     for i in range(n)])
+    ds = np.array([model.site(f"drone{i}").id for i in range(n)])
+    at = np.array([model.site(f"att{i}").id for i in range(n)])
+    c = data.site_xpos[ds] - data.site_xpos[at]
+    u = c / np.linalg.norm(c, axis=1, keepdims=True)       # outward along each cable
+    base = data.qpos[qadr[:, None] + np.arange(3)].copy() - (data.ten_length[tid]
+                                                            - model.tendon_range[tid, 1])[:, None] * u
+    LIMIT_TENDON = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON)
+    stretch[pull] = 1e-9                                    # enough to make the rows active
+    for _ in range(n_iter):
+        data.qpos[qadr[:, None] + np.arange(3)] = base + stretch[:, None] * u
+        mujoco.mj_forward(model, data)
+        rows = np.flatnonzero(data.efc_type == LIMIT_TENDON)
+        cab = ten_of[data.efc_id[rows]]
+        K, imp = data.efc_KBIP[rows, 0], data.efc_KBIP[rows, 2]
+        new = np.zeros(n)
+        new[cab] = data.efc_R[rows] * tension_n[cab] / (K * imp)
+        stretch = np.where(pull, np.maximum(new, 1e-9), 0.0)
+    data.qpos[qadr[:, None] + np.arange(3)] = base + stretch[:, None] * u
+    mujoco.mj_forward(model, data)
+    return stretch
+
+
 def control_steps(system: System, refs: References, options: SimOptions) -> int:
     """Number of control steps of the flight; InputError (``--rate-hz``) above the memory cap."""
     span = refs.t_s[-1] + options.hold_s - refs.t_s[0]
@@ -259,6 +319,8 @@ def simulate(system: System, refs: References, options: SimOptions = SimOptions(
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
+    hover3 = system.masses_kg[:, None] * system.gravity * np.array([0.0, 0.0, 1.0])
+    pretension(model, data, np.linalg.norm(np.asarray(refs.start_thrust_n, float) - hover3, axis=1))
 
     bid = np.array([model.body(f"drone{i}").id for i in range(n)])
     pay = model.body("payload").id
