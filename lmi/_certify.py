@@ -48,7 +48,9 @@ class Certification:
     status : Status
         ``VERIFIED`` when certified; otherwise the first failing part's status: the
         condition's (``VERIFICATION_FAILED``), then the Q-free LMI's (``INFEASIBLE``,
-        ``VERIFICATION_FAILED``, ``NUMERICAL_ERROR``, ...).
+        ``VERIFICATION_FAILED``, ``NUMERICAL_ERROR``, ...), then the whole system's decay-rate
+        check (``VERIFICATION_FAILED`` when the LMI certificate holds but the whole system's
+        exact decay rate is below alpha at a waypoint, see :meth:`set_whole_system`).
     message : str
     gains : Gains
     convention : str
@@ -120,7 +122,8 @@ class Certification:
         self.whole_system, self.whole_system_note = entries, note
         if self.success and entries and not self.decay_rate_holds:
             bad = [w["waypoint"] for w in entries if w["decay_rate_holds"] is False]
-            self.success, self.status = False, Status.INFEASIBLE
+            # a check failed (README: verification_failed), not "the LMI has no certificate"
+            self.success, self.status = False, Status.VERIFICATION_FAILED
             self.message = (f"not certified: the LMI certificate (drone subsystem) holds, but the "
                             f"whole system's exact decay rate is below alpha = {self.alpha:g} at "
                             + ", ".join(bad))

@@ -65,9 +65,8 @@ class SimOptions:
     slack_tension_n : float
         A cable whose tension is below this is counted as slack.
     slack_min_s : float
-        A slack interval shorter than this is a blip, counted but not judged (a start exactly
-        at the cable's length carries no tension during the first step, until MuJoCo's soft
-        limit engages).
+        A slack interval shorter than this is a blip, counted but not judged (a cable
+        snapping taut again; the start is pre-stretched, see :func:`pretension`).
     """
 
     rate_hz: float = 500.0
