@@ -16,12 +16,12 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from test_simulation_physics import G, one_drone, refs_from
 
 import cli
 from conftest import DATA
 from formation_opt.model import load_system
 from formation_opt.simulation import SimOptions, evaluate, hold_references, simulate
-from test_simulation_physics import G, one_drone, refs_from
 
 TOL_N = 1e-4
 

@@ -9,7 +9,7 @@ with the mission's gains, coupling graph and per-drone delays. It imports ``core
 ``docs/simulation.md``.
 """
 
-from ._cli import simulate_outdir
+from ._cli import DEFAULT_DISTANCE_TOL_M, distance_tol, simulate_outdir
 from ._engine import SimOptions, SimRun, simulate
 from ._mjcf import build_mjcf
 from ._output import write_sim_outputs
@@ -18,4 +18,4 @@ from ._report import SimReport, evaluate
 
 __all__ = ["SimOptions", "SimRun", "simulate", "References", "hold_references", "static_hold",
            "load_references", "SimReport", "evaluate", "write_sim_outputs", "simulate_outdir",
-           "build_mjcf"]
+           "build_mjcf", "distance_tol", "DEFAULT_DISTANCE_TOL_M"]

@@ -33,7 +33,8 @@ def parse_vector(text: str, option: str) -> tuple[float, float, float]:
 
 
 def distance_tol(system: System) -> float:
-    """The mission's ``trajectory.distance_tol`` (default 5 mm), the accepted shortfall."""
+    """The mission's ``trajectory.distance_tol`` (default 5 mm), the accepted shortfall below
+    the safe distance: of ``simulate`` and of a failure study's rest check (one tolerance)."""
     traj = system.extra.get("trajectory") or {}
     if not isinstance(traj, Mapping) or "distance_tol" not in traj:
         return DEFAULT_DISTANCE_TOL_M

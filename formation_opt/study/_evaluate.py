@@ -123,11 +123,15 @@ def monte_carlo_task(raw: dict, source: str, nominal: list, spec_sigma: dict, se
 
 
 def failure_task(raw_after: dict, source: str, waypoints: tuple, solver_opts: dict, failed: int,
-                 failed_name: str, before: list, com_shift_m=(0.0, 0.0, 0.0)) -> list[dict]:
+                 failed_name: str, before: list, com_shift_m=(0.0, 0.0, 0.0),
+                 distance_tol_m: float = 0.005) -> list[dict]:
     """After drone ``failed`` stops: a new formation of the others, and the rest state they reach
     if they keep their old references (``before``: per waypoint ``(k, references (n, 3),
     position (3,), rotation (3, 3), cost_w)`` of the full team). ``com_shift_m``: where the
-    failed team's payload centre of mass moved (payload frame), to compare like with like."""
+    failed team's payload centre of mass moved (payload frame), to compare like with like.
+    ``distance_tol_m``: the accepted shortfall below the safe distance at rest (the study's
+    ``failure.distance_tol``, by default the mission's ``trajectory.distance_tol``, as
+    ``formation-opt simulate``)."""
     rows = []
     try:
         system, results = solve_waypoints(raw_after, source, waypoints, solver_opts)
@@ -143,8 +147,8 @@ def failure_task(raw_after: dict, source: str, waypoints: tuple, solver_opts: di
         dist = _min_distance(e.positions_m[0])
         ds = system.constraints.safe_distance_m
         iu = np.triu_indices(system.n, 1)
-        dmin_ok = bool(np.all(np.linalg.norm(e.positions_m[0][:, None] - e.positions_m[0][None], axis=2)[iu]
-                              >= ds[iu] - 1e-9))
+        gap = np.linalg.norm(e.positions_m[0][:, None] - e.positions_m[0][None], axis=2)[iu] - ds[iu]
+        dmin_ok = bool(np.all(gap >= -distance_tol_m))   # simulate's test: margin < -tol breaks
         old_com = e.payload_position_m[0] - e.payload_rotation[0] @ np.asarray(com_shift_m, float)
         shift = float(np.linalg.norm(old_com - pos))
         broke = [what for what, bad in (("not settled", not e.success[0]),
@@ -159,5 +163,6 @@ def failure_task(raw_after: dict, source: str, waypoints: tuple, solver_opts: di
                      "rest_payload_shift_m": shift,
                      "rest_max_thrust_fraction": float(frac.max()),
                      "rest_min_distance_m": dist, "rest_n_slack": int(e.slack[0].sum()),
+                     "rest_distance_tol_m": float(distance_tol_m),
                      "rest_broken": ", ".join(broke)})
     return rows

@@ -69,7 +69,8 @@ class StudyResult:
 def fingerprint(spec: StudySpec) -> str:
     text = json.dumps({"kind": spec.kind, "mission": spec.mission_raw, "waypoints": spec.waypoints,
                        "grid": spec.grid, "n": spec.n_cases, "seed": spec.seed,
-                       "sigma": spec.sigma, "failed": spec.failed_drone, "solver": spec.solver},
+                       "sigma": spec.sigma, "failed": spec.failed_drone, "solver": spec.solver,
+                       "distance_tol": spec.distance_tol_m if spec.kind == "failure" else None},
                       sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
@@ -139,7 +140,7 @@ def build_tasks(spec: StudySpec, n_workers: int = 1, done: frozenset = frozenset
             shift = (m_k * system.payload.attachments_m[i] / (m_L + m_k)
                      if spec.failed_drone == "hangs" else np.zeros(3))
             tasks.append((failure_mission(spec, i), spec.mission_source, spec.waypoints,
-                          spec.solver, i, system.names[i], before, shift))
+                          spec.solver, i, system.names[i], before, shift, spec.distance_tol_m))
             keys.append(f"fail-{i:04d}")
             sizes.append(1)
     return fn, tasks, keys, sizes

@@ -18,6 +18,8 @@ monte_carlo:               # kind monte_carlo: true parameters around the nomina
           attachment_m: 0.005, gain_rel: 0.05}
 failure:                   # kind failure: each waypoint x each drone
   failed_drone: hangs      # hangs: it stays on its cable below the payload | released
+  distance_tol: 0.005      # m, accepted shortfall below the safe distance at rest
+                           # (default: the mission's trajectory.distance_tol, as simulate)
 ```
 """
 
@@ -57,6 +59,10 @@ class StudySpec:
     seed : int
     sigma : dict of str -> float
     failed_drone : {"hangs", "released"}
+    distance_tol_m : float
+        Failure studies: the accepted shortfall below the safe distance in the rest check
+        (``failure.distance_tol``, default the mission's ``trajectory.distance_tol``: the same
+        tolerance as ``formation-opt simulate``).
     solver : dict
     source : str
     """
@@ -70,6 +76,7 @@ class StudySpec:
     seed: int = 0
     sigma: dict = field(default_factory=dict)
     failed_drone: str = "hangs"
+    distance_tol_m: float = 0.005
     solver: dict = field(default_factory=dict)
     source: str = "<dict>"
 
@@ -180,11 +187,19 @@ def load_study(path: str | Path) -> StudySpec:
                 raise ctx.fail(f"monte_carlo.sigma.{k}", f"expected a value in [0, 0.5], got {v:.4g}")
         spec.update(n_cases=cases, seed=seed, sigma=sigma)
     else:
-        f = ctx.mapping(top.get("failure", {}), "failure", ("failed_drone",))
+        from ..simulation import distance_tol
+
+        f = ctx.mapping(top.get("failure", {}), "failure", ("failed_drone", "distance_tol"))
         mode = f.get("failed_drone", "hangs")
         if mode not in ("hangs", "released"):
             raise ctx.fail("failure.failed_drone", f"expected hangs or released, got {short_repr(mode)}")
         if system.n < 3:
             raise ctx.fail("drones", "a failure study needs at least 3 drones (2 must remain)")
-        spec.update(failed_drone=mode, n_cases=system.n)
+        if "distance_tol" in f:
+            tol = ctx.number(f["distance_tol"], "failure.distance_tol", nonneg=True)
+            if tol > 1.0:
+                raise ctx.fail("failure.distance_tol", f"expected at most 1 m, got {tol:g}")
+        else:
+            tol = distance_tol(system)
+        spec.update(failed_drone=mode, n_cases=system.n, distance_tol_m=float(tol))
     return StudySpec(**spec)
