@@ -204,6 +204,12 @@ def test_compare_given_references_from_a_solve(tmp_path):
     bad.write_text("references: {uav1: [0, 0, 2]}\n")
     r = _cli("compare", DATA / "point_mass_ch8.yaml", "--references", bad)
     assert r.returncode == 2 and "uav2" in r.stderr and "Traceback" not in r.stderr
+    # a waypoint the mission does not have is named as such (the mission has 1 waypoint)
+    for k in ("5", "-1"):
+        r = _cli("compare", DATA / "point_mass_ch8.yaml", "--references",
+                 tmp_path / "s" / "formations.csv", "--waypoint", k)
+        assert r.returncode == 2 and "--waypoint" in r.stderr and "0..0" in r.stderr, r.stderr
+        assert "no reference" not in r.stderr and "Traceback" not in r.stderr
 
 
 @pytest.mark.parametrize("name", ["study_monte_carlo.yaml", "study_failure.yaml"])

@@ -64,6 +64,10 @@ def run_compare(args: argparse.Namespace) -> int:
         check_distinct_outputs([(args.json, "--json")],
                                inputs=[(args.mission, "the mission file")]
                                + [(r, "a --references file") for r in args.references or []])
+    if not 0 <= args.waypoint < len(system.waypoints):   # before the files are read for it
+        raise InputError(f"expected a waypoint index in 0..{len(system.waypoints) - 1} "
+                         f"({len(system.waypoints)} waypoints in {args.mission}), got "
+                         f"{args.waypoint}", key="--waypoint")
     refs = {}
     for path in args.references or []:
         name = Path(path).stem

@@ -67,7 +67,8 @@ def _grid_summary(spec: StudySpec, frame) -> dict:
     for k, sub in frame[frame["success"].astype(bool)].groupby("waypoint"):
         row = sub.loc[sub["cost_w"].idxmin()]
         best.append({"waypoint": int(k), "cost_w": float(row["cost_w"]),
-                     **{g: float(row[g]) for g in GRID_KEYS if g in sub}})
+                     **{g: (int(row[g]) if g == "n_drones" else float(row[g]))
+                        for g in GRID_KEYS if g in sub}})
     feas = {}
     for g in (g for g in GRID_KEYS if g in frame):
         feas[g] = {str(v): float(sub["success"].astype(bool).mean())
