@@ -19,7 +19,7 @@ from ._feasibility import necessary_conditions
 from ._margins import WARN_FRACTION, margin_line, margin_summary
 from ._mission import MissionResult, audit_mission, solve_mission
 from ._output import stage_formations_figure, terminal_summary, write_outputs
-from ._plot import equal_aspect_3d
+from ._plot import SMALL_TEAM, drone_colorbar, drone_colors, equal_aspect_3d
 from ._problem import FormationProblem, SolverOptions
 from ._solver import FormationResult, FormationSolver, solve_formation
 from ._verify import FormationCheck, verify_formation
@@ -29,7 +29,7 @@ __all__ = [
     "necessary_conditions", "MissionResult", "audit_mission", "solve_mission",
     "FormationProblem", "SolverOptions", "FormationResult", "FormationSolver", "solve_formation",
     "FormationCheck", "verify_formation", "write_outputs", "stage_formations_figure", "terminal_summary",
-    "equal_aspect_3d", "WARN_FRACTION", "margin_line", "margin_summary", "checked_pairs",
+    "equal_aspect_3d", "SMALL_TEAM", "drone_colors", "drone_colorbar", "WARN_FRACTION", "margin_line", "margin_summary", "checked_pairs",
     "clearances", "point_segment_distance", "segment_segment_distance",
 ]
 

@@ -5,6 +5,12 @@ axis so narrow missions keep readable labels. Waypoints at one place share one l
 legend names the payload, the predicted drones and the references. The top view draws the
 safe-distance circles (radius d_s/2) of one waypoint only: the one whose closest pair is
 nearest to its safe distance.
+
+Drone colours (:func:`drone_colors`, shared with the trajectory figures): a team of up to
+:data:`SMALL_TEAM` drones gets matplotlib's ten distinct default colours and a legend naming
+every drone; a larger team gets one colour per drone from a perceptually ordered colormap
+(no colour repeats) and a colorbar labelled "drone" instead of a legend (:func:`drone_colorbar`),
+so figures stay legible from 3 to 100 drones.
 """
 
 from __future__ import annotations
@@ -13,6 +19,54 @@ import numpy as np
 
 from ..model import System, attachment_points
 from ._mission import MissionResult
+
+SMALL_TEAM = 10          # up to this many drones: tab10 colours and a per-drone legend
+LARGE_TEAM_CMAP = "viridis"
+LARGE_TEAM_RANGE = (0.0, 0.9)   # viridis' last tenth is too pale on white
+
+
+def drone_colors(n: int) -> np.ndarray:
+    """One RGBA colour per drone, shape (n, 4); all distinct.
+
+    Up to :data:`SMALL_TEAM` drones: the default colour cycle (``C0``...``C9``, i.e. tab10),
+    as the figures always used. Above: :data:`LARGE_TEAM_CMAP` sampled evenly in drone order
+    (a colour repeated every ten drones made uav1, uav11, uav21... look the same).
+    """
+    from matplotlib import colormaps
+
+    if n <= SMALL_TEAM:
+        return colormaps["tab10"](np.arange(n))
+    return colormaps[LARGE_TEAM_CMAP](np.linspace(*LARGE_TEAM_RANGE, n))
+
+
+def colorbar_ticks(n: int, max_ticks: int = 11) -> list[int]:
+    """Drone numbers (1-based) to label on a colorbar of ``n`` drones: 1, n and round steps."""
+    step = next(s for s in (1, 2, 5, 10, 20, 25, 50, 100, 200, 500, 1000, 10 ** 9)
+                if n // s + 2 <= max_ticks)
+    ticks = {1, n} | {k for k in range(step, n, step) if k - 1 >= step / 2 and n - k >= step / 2}
+    return sorted(ticks)
+
+
+def drone_colorbar(fig, names, colors, **kwargs):
+    """A discrete colorbar keying ``colors`` (one per drone) to drone ``names``.
+
+    One colour band per drone, labelled "drone", ticks named after the drones at
+    :func:`colorbar_ticks`. ``kwargs`` go to ``fig.colorbar`` (``ax=`` or ``cax=``...).
+    Returns the colorbar.
+    """
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    n = len(names)
+    sm = ScalarMappable(norm=BoundaryNorm(np.arange(n + 1) + 0.5, n),
+                        cmap=ListedColormap(np.asarray(colors)))
+    cb = fig.colorbar(sm, **kwargs)
+    ticks = colorbar_ticks(n)
+    cb.set_ticks(ticks, labels=[names[k - 1] for k in ticks])
+    cb.ax.tick_params(labelsize=7)
+    cb.ax.minorticks_off()
+    cb.set_label(f"drone ({n}, in system order)")
+    return cb
 
 
 def equal_aspect_3d(ax, points: np.ndarray, nbins: int = 5) -> None:
@@ -64,7 +118,6 @@ def tightest_waypoint(system: System, mission: MissionResult) -> int | None:
 
 def plot_formations(system: System, mission: MissionResult):
     """Figure: 3D view and top view of every waypoint's formation (matplotlib Figure)."""
-    from matplotlib import colormaps
     from matplotlib.figure import Figure  # no pyplot: never touches the user's backend
     from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator
@@ -72,7 +125,7 @@ def plot_formations(system: System, mission: MissionResult):
     fig = Figure(figsize=(12, 5.5))
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
-    colors = colormaps["tab10"](np.arange(system.n) % 10)
+    colors = drone_colors(system.n)
     ds = system.constraints.safe_distance_m
     radius = np.array([ds[i][np.arange(system.n) != i].max() / 2 if system.n > 1 else 0
                        for i in range(system.n)])
@@ -130,7 +183,7 @@ def plot_formations(system: System, mission: MissionResult):
                Line2D([], [], color="0.5", marker="o", ls="", label="predicted drone"),
                Line2D([], [], color="0.5", marker="x", ls="", label="reference"),
                Line2D([], [], color="0.5", lw=1, label="cable")]
-    if system.n <= 12:
+    if system.n <= SMALL_TEAM:
         handles += [Line2D([], [], color=colors[i], marker="o", ls="", label=system.names[i])
                     for i in range(system.n)]
     ax3.legend(handles=handles, loc="upper left", fontsize=7)
@@ -143,4 +196,9 @@ def plot_formations(system: System, mission: MissionResult):
     ax2.set_title(f"top view (dashed: half safe distance{circ})")
     ax2.grid(alpha=0.3)
     fig.tight_layout()
+    if system.n > SMALL_TEAM:                     # every drone keyed, beside the top view
+        fig.subplots_adjust(right=0.9)
+        box = ax2.get_position()
+        drone_colorbar(fig, system.names, colors,
+                       cax=fig.add_axes((0.92, box.y0, 0.012, box.height)))
     return fig

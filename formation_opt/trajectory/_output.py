@@ -43,7 +43,6 @@ from scipy.optimize import brentq
 from ..core import (
     OutputSet,
     Status,
-    atomic_savefig,
     atomic_write,
     check_status,
     deprecated_alias,
@@ -53,15 +52,15 @@ from ..formation import (
     FormationSolver,
     MissionResult,
     checked_pairs,
-    equal_aspect_3d,
     point_segment_distance,
     segment_segment_distance,
 )
-from ..model import E_Z, System, attachment_points, check_drone_names, quat_to_matrix
+from ..model import E_Z, System, check_drone_names, quat_to_matrix
 from ._build import JUMP_TOL, Trajectory, build_trajectory
 from ._crazyswarm import piece_warnings, write_crazyswarm
 from ._diagnose import diagnose
 from ._dynamic import check_inertia, dynamic_settings
+from ._figures import FIGURES, figures
 from ._options import check_sample_budget, grid_size, parse_options
 from ._polynomial import compose_law, law_derivatives
 
@@ -556,108 +555,6 @@ def planned_files(system: System, opts) -> list[str]:
     return names + list(FIGURE_FILES)
 
 
-def _waypoint_lines(ax, times_s) -> None:
-    """Grey full-height lines at the waypoint times: one collection (was one line each)."""
-    ax.vlines(times_s, 0, 1, transform=ax.get_xaxis_transform(), colors="0.8", lw=0.6, zorder=0)
-
-
-FIGURES = ("trajectory_3d.png", "trajectory_time.png", "power.png")
-
-
-def _figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_time: Path,
-             path_power: Path) -> None:
-    """Draw the three trajectory figures (:data:`FIGURES`) into the given paths."""
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
-
-    sysm = traj.system
-    names = sysm.names
-    t, thrust = pl["t"], pl["thrust"]
-    colors = [f"C{i % 10}" for i in range(sysm.n)]
-    wt = traj.waypoint_times
-
-    fig = Figure(figsize=(8, 7))
-    ax = fig.add_subplot(projection="3d")
-    ax.plot(*pl["pos"].T, color="k", lw=2, label="payload")
-    for i, name in enumerate(names):
-        ax.plot(*pl["ref"][:, i].T, color=colors[i], lw=1.2, label=f"{name} reference")
-        ax.plot(*pl["q"][:, i].T, color=colors[i], lw=0.8, ls="--")
-    forms = [traj.segments[0].path.formations[0]] + [f.path.formations[-1] for f in traj.segments]
-    cables = []                                   # one NaN-separated line: fast to draw
-    for form in forms:
-        p = attachment_points(sysm, form.position_m, form.rotation)
-        for i in range(sysm.n):
-            cables += [p[i], form.positions_m[i], np.full(3, np.nan)]
-    ax.plot(*np.array(cables).T, color="0.6", lw=0.6)
-    ax.scatter(*np.concatenate([f.references_m for f in forms]).T, c=colors * len(forms), s=12)
-    ax.scatter(*np.concatenate([f.positions_m for f in forms]).T, c=colors * len(forms), s=14,
-               marker="x")
-    allp = np.concatenate([pl["pos"], pl["ref"].reshape(-1, 3), pl["q"].reshape(-1, 3)])
-    equal_aspect_3d(ax, allp)                     # equal scale: cable tilts look right
-    from matplotlib.lines import Line2D
-
-    ax.legend(handles=[Line2D([], [], color="k", lw=2, label="payload"),
-                       Line2D([], [], color="0.4", lw=1.2, marker="o", label="reference"),
-                       Line2D([], [], color="0.4", lw=0.8, ls="--", marker="x",
-                              label="predicted drone"),
-                       Line2D([], [], color="0.6", lw=0.6, label="cables at waypoints")]
-              + [Line2D([], [], color=colors[i], lw=1.2, label=name)
-                 for i, name in enumerate(names[:12])], fontsize=7, loc="upper left")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    ax.set_title("References (solid, dots), predicted drones (dashed, x), cables at waypoints")
-    atomic_savefig(path_3d, fig, dpi=100)
-
-    fig = Figure(figsize=(12, 9))
-    fig.subplots_adjust(left=0.07, right=0.98, top=0.94, bottom=0.07, wspace=0.3, hspace=0.15)
-    axs = fig.subplots(3, 3, sharex=True)
-    for k, ax_name in enumerate("xyz"):
-        for i, name in enumerate(names):
-            axs[0, k].plot(t, pl["ref"][:, i, k], color=colors[i], label=name)
-            axs[1, k].plot(t, pl["vel"][:, i, k], color=colors[i])
-        axs[0, k].set_ylabel(f"{ax_name} reference [m]")
-        axs[1, k].set_ylabel(f"v{ax_name} [m/s]")
-        for r in range(2):
-            _waypoint_lines(axs[r, k], wt)
-    # third row: yaw of every reference, its rate, and the thrust fraction (margins)
-    yaw = np.unwrap(pl["yaw"], axis=0)
-    rate = np.gradient(yaw, t, axis=0) if len(t) > 2 else np.zeros_like(yaw)
-    frac = thrust / sysm.max_thrusts_n[None, :]
-    for i in range(sysm.n):
-        axs[2, 0].plot(t, np.degrees(yaw[:, i]), color=colors[i])
-        axs[2, 1].plot(t, np.degrees(rate[:, i]), color=colors[i])
-        axs[2, 2].plot(t, 100 * frac[:, i], color=colors[i])
-    axs[2, 2].axhline(80, color="r", lw=0.8, ls=":")
-    for k, lab in enumerate(("yaw [deg]", "yaw rate [deg/s]", "thrust / max_thrust [%]")):
-        axs[2, k].set_ylabel(lab)
-        axs[2, k].set_xlabel("t [s]")
-        _waypoint_lines(axs[2, k], wt)
-    for a in axs.ravel():
-        a.yaxis.set_major_locator(MaxNLocator(5))
-    axs[0, 0].legend(fontsize=7)
-    fig.suptitle("Drone references: position, velocity, yaw; thrust fraction (waypoints: grey "
-                 "lines, dotted: 80 %)")
-    atomic_savefig(path_time, fig, dpi=100)
-
-    fig = Figure(figsize=(9, 6))
-    fig.subplots_adjust(left=0.1, right=0.98, top=0.93, bottom=0.09, hspace=0.08)
-    ax_tot, ax = fig.subplots(2, 1, sharex=True)
-    power = sysm.power_coeffs[None, :] * thrust ** 1.5
-    ax_tot.plot(t, power.sum(axis=1), color="k", lw=1.5, label="total")
-    for i, name in enumerate(names):
-        ax.plot(t, power[:, i], color=colors[i], lw=1, label=name)
-    for a in (ax_tot, ax):
-        _waypoint_lines(a, wt)
-        a.legend(fontsize=7, ncol=2)
-    ax_tot.set_ylabel("total [W]")
-    ax.set_ylabel("per drone [W]")
-    ax.set_xlabel("t [s]")
-    ax_tot.set_title(r"Power along the mission, $\xi_i\,\|\mu_i + m_i a_i\|^{1.5}$ "
-                     "(quasi-static thrust plus m a)")
-    atomic_savefig(path_power, fig, dpi=100)
-
-
 # --------------------------------------------------------------------------- entry point
 def _smoothed_text(smoothed: list[dict]) -> str:
     done = [d for d in smoothed if d["smooth"]]
@@ -801,7 +698,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     t_fig = time.perf_counter()
     if plot:
         pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
-        out.stage_later(FIGURES, functools.partial(_figures, traj, pl))
+        out.stage_later(FIGURES, functools.partial(figures, traj, pl))
     figures_s = time.perf_counter() - t_fig
     for name, frames in (("trajectory.csv", (_trajectory_frame(traj, tc, smp)
                                              for tc, smp in samples())),
@@ -824,7 +721,8 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
             f"{len(traj.segments)} segments, {traj.duration:.3g} s, "
             f"{n_solves} intermediate formations; ") +
            ("verified at every sample" if ok else f"{total} violations ({', '.join(checks)})") +
-           (f"; {len(traj.stretched)} segments stretched" if traj.stretched else "") +
+           (f"; {len(traj.stretched)} segment{'s' if len(traj.stretched) != 1 else ''} stretched"
+            if traj.stretched else "") +
            _smoothed_text(traj.smoothed))
     if diagnosis:
         msg += "; " + "; ".join(d["text"] for d in diagnosis[:3])
