@@ -40,18 +40,20 @@ def figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_tim
     ``vel`` (T, n, 3) references, predicted drones and reference velocities, ``yaw`` (T, n)
     and ``thrust`` (T, n) in N.
     """
+    atomic_savefig(path_3d, figure_3d(traj, pl), dpi=100)
+    atomic_savefig(path_time, figure_time(traj, pl), dpi=100)
+    atomic_savefig(path_power, figure_power(traj, pl), dpi=100)
+
+
+def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray]):
+    """trajectory_3d.png: payload, references, predicted drones, cables at the waypoints."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.ticker import MaxNLocator
 
     sysm = traj.system
-    names = sysm.names
-    n = sysm.n
+    names, n = sysm.names, sysm.n
     large = n > SMALL_TEAM
-    t, thrust = pl["t"], pl["thrust"]
     colors = drone_colors(n)
-    wt = traj.waypoint_times
-
     fig = Figure(figsize=(8, 7))
     if large:                                     # room on the right for the drone colorbar
         fig.subplots_adjust(left=0.0, right=0.86)
@@ -88,8 +90,19 @@ def figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_tim
     ax.set_title("References (solid, dots), predicted drones (dashed, x), cables at waypoints")
     if large:
         drone_colorbar(fig, names, colors, cax=fig.add_axes((0.88, 0.15, 0.018, 0.7)))
-    atomic_savefig(path_3d, fig, dpi=100)
+    return fig
 
+
+def figure_time(traj: Trajectory, pl: dict[str, np.ndarray]):
+    """trajectory_time.png: position, velocity, yaw, yaw rate and thrust fraction against t."""
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    sysm = traj.system
+    names, n = sysm.names, sysm.n
+    large = n > SMALL_TEAM
+    colors = drone_colors(n)
+    t, thrust, wt = pl["t"], pl["thrust"], traj.waypoint_times
     fig = Figure(figsize=(12, 9))
     fig.subplots_adjust(left=0.07, right=0.9 if large else 0.98, top=0.94, bottom=0.07,
                         wspace=0.3, hspace=0.15)
@@ -124,8 +137,18 @@ def figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_tim
         axs[0, 0].legend(fontsize=7)
     fig.suptitle("Drone references: position, velocity, yaw; thrust fraction (waypoints: grey "
                  "lines, dotted: 80 %)")
-    atomic_savefig(path_time, fig, dpi=100)
+    return fig
 
+
+def figure_power(traj: Trajectory, pl: dict[str, np.ndarray]):
+    """power.png: total and per-drone power along the mission."""
+    from matplotlib.figure import Figure
+
+    sysm = traj.system
+    names, n = sysm.names, sysm.n
+    large = n > SMALL_TEAM
+    colors = drone_colors(n)
+    t, thrust, wt = pl["t"], pl["thrust"], traj.waypoint_times
     fig = Figure(figsize=(9, 6))
     fig.subplots_adjust(left=0.1, right=0.88 if large else 0.98, top=0.93, bottom=0.09,
                         hspace=0.08)
@@ -148,4 +171,4 @@ def figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_tim
     ax.set_xlabel("t [s]")
     ax_tot.set_title(r"Power along the mission, $\xi_i\,\|\mu_i + m_i a_i\|^{1.5}$ "
                      "(quasi-static thrust plus m a)")
-    atomic_savefig(path_power, fig, dpi=100)
+    return fig
