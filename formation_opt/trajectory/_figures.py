@@ -10,11 +10,8 @@ were cut off); every drone is drawn, the reference lines thinner as the team gro
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from ..core import atomic_savefig
 from ..formation import SMALL_TEAM, drone_colorbar, drone_colors, equal_aspect_3d
 from ..model import attachment_points
 from ._build import Trajectory
@@ -32,21 +29,14 @@ def _line_width(n: int, small: float) -> float:
     return small if n <= SMALL_TEAM else small * max(0.5, 1 - (n - SMALL_TEAM) / 60)
 
 
-def figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_time: Path,
-            path_power: Path) -> None:
-    """Draw the three trajectory figures (:data:`FIGURES`) into the given paths.
+def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray]):
+    """trajectory_3d.png: payload, references, predicted drones, cables at the waypoints.
 
     ``pl`` holds the sampled mission: ``t`` (T,), ``pos`` (T, 3) payload, ``ref`` / ``q`` /
     ``vel`` (T, n, 3) references, predicted drones and reference velocities, ``yaw`` (T, n)
-    and ``thrust`` (T, n) in N.
+    and ``thrust`` (T, n) in N (the same for :func:`figure_time` and :func:`figure_power`).
+    Returns a matplotlib Figure (no pyplot).
     """
-    atomic_savefig(path_3d, figure_3d(traj, pl), dpi=100)
-    atomic_savefig(path_time, figure_time(traj, pl), dpi=100)
-    atomic_savefig(path_power, figure_power(traj, pl), dpi=100)
-
-
-def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray]):
-    """trajectory_3d.png: payload, references, predicted drones, cables at the waypoints."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 

@@ -43,6 +43,7 @@ from scipy.optimize import brentq
 from ..core import (
     OutputSet,
     Status,
+    atomic_savefig,
     atomic_write,
     check_status,
     deprecated_alias,
@@ -60,7 +61,7 @@ from ._build import JUMP_TOL, Trajectory, build_trajectory
 from ._crazyswarm import piece_warnings, write_crazyswarm
 from ._diagnose import diagnose
 from ._dynamic import check_inertia, dynamic_settings
-from ._figures import FIGURES, figures
+from ._figures import FIGURES, figure_3d, figure_power, figure_time
 from ._options import check_sample_budget, grid_size, parse_options
 from ._polynomial import compose_law, law_derivatives
 
@@ -555,6 +556,15 @@ def planned_files(system: System, opts) -> list[str]:
     return names + list(FIGURE_FILES)
 
 
+def _figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_time: Path,
+             path_power: Path) -> None:
+    """Draw the three trajectory figures (:data:`FIGURES`, built in
+    :mod:`~formation_opt.trajectory._figures`) into the given paths."""
+    atomic_savefig(path_3d, figure_3d(traj, pl), dpi=100)
+    atomic_savefig(path_time, figure_time(traj, pl), dpi=100)
+    atomic_savefig(path_power, figure_power(traj, pl), dpi=100)
+
+
 # --------------------------------------------------------------------------- entry point
 def _smoothed_text(smoothed: list[dict]) -> str:
     done = [d for d in smoothed if d["smooth"]]
@@ -698,7 +708,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     t_fig = time.perf_counter()
     if plot:
         pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
-        out.stage_later(FIGURES, functools.partial(figures, traj, pl))
+        out.stage_later(FIGURES, functools.partial(_figures, traj, pl))
     figures_s = time.perf_counter() - t_fig
     for name, frames in (("trajectory.csv", (_trajectory_frame(traj, tc, smp)
                                              for tc, smp in samples())),
