@@ -566,6 +566,11 @@ def _figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_ti
 
 
 # --------------------------------------------------------------------------- entry point
+def _count(n: int, noun: str) -> str:
+    """``"1 segment"``, ``"3 segments"``: a count with its noun in agreement."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _smoothed_text(smoothed: list[dict]) -> str:
     done = [d for d in smoothed if d["smooth"]]
     if not done:
@@ -728,11 +733,11 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     n_solves = sum(f.path.solves for f in traj.segments)
     checks = sorted({v["check"] for v in viol})
     msg = ((f"one waypoint: a {traj.duration:.3g} s hold at the formation; " if traj.hold else
-            f"{len(traj.segments)} segments, {traj.duration:.3g} s, "
-            f"{n_solves} intermediate formations; ") +
-           ("verified at every sample" if ok else f"{total} violations ({', '.join(checks)})") +
-           (f"; {len(traj.stretched)} segment{'s' if len(traj.stretched) != 1 else ''} stretched"
-            if traj.stretched else "") +
+            f"{_count(len(traj.segments), 'segment')}, {traj.duration:.3g} s, "
+            f"{_count(n_solves, 'intermediate formation')}; ") +
+           ("verified at every sample" if ok else
+            f"{_count(total, 'violation')} ({', '.join(checks)})") +
+           (f"; {_count(len(traj.stretched), 'segment')} stretched" if traj.stretched else "") +
            _smoothed_text(traj.smoothed))
     if diagnosis:
         msg += "; " + "; ".join(d["text"] for d in diagnosis[:3])
