@@ -26,7 +26,7 @@ _EXPORTS = {
               "matrix_to_quat", "matrix_to_rpy", "quat_to_matrix", "rpy_to_matrix", "slerp"),
     "formation": ("necessary_conditions", "FormationProblem", "SolverOptions", "FormationResult",
                   "FormationSolver", "solve_formation", "FormationCheck", "verify_formation",
-                  "MissionResult", "audit_mission", "solve_mission"),
+                  "MissionResult", "audit_mission", "solve_mission", "with_formations"),
     "trajectory": ("TrajectoryReport", "TrajectoryOptions", "write_trajectories",
                    "read_crazyswarm"),
     "simulation": ("SimOptions", "SimReport", "simulate", "load_references", "hold_references"),

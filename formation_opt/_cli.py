@@ -9,7 +9,6 @@ since) are removed.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -23,6 +22,7 @@ from .formation import (
     solve_mission,
     stage_formations_figure,
     terminal_summary,
+    with_formations,
     write_outputs,
 )
 from .model import load_system
@@ -108,8 +108,7 @@ def run_solve(args: argparse.Namespace) -> int:
             if traj_report.replaced_waypoints:
                 # the trajectory flies through formations that replaced the mission's at some
                 # waypoints (another branch than the path arrives at): write those
-                mission = dataclasses.replace(
-                    mission, formations=traj_report.trajectory.waypoint_formations)
+                mission = with_formations(mission, traj_report.trajectory.waypoint_formations)
                 if plot:
                     out.wait()     # the first formations.png is drawn before it is replaced
                     stage_formations_figure(system, mission, out)

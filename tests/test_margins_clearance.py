@@ -205,3 +205,10 @@ def test_clearance_rows_re_solve_only_the_candidates_that_broke_them():
     assert worst >= 0.05 - 1e-6
     f = r.tensions_n[:, None] * (q - p) / np.linalg.norm(q - p, axis=1)[:, None]
     assert np.abs(f.sum(axis=0) - [0.0, 0.0, 0.25 * 12 * 9.81]).max() < 1e-6
+    # a second method: every cable pair's clearance row from the start (no rounds at all),
+    # the same seed and starts: the same minimum
+    full = fo.FormationSolver(system, fo.SolverOptions(seed=0))
+    full.clearance_pairs = {("cable_cable", i, j) for i in range(12) for j in range(i + 1, 12)}
+    full.nlp = full._build()
+    ref = full.solve(centre)
+    assert ref.success and r.cost_w == pytest.approx(ref.cost_w, rel=1e-9)

@@ -139,8 +139,6 @@ def test_a_waypoint_formation_on_another_branch_is_replaced_by_the_arrival(tmp_p
     out = tmp_path / "out"
     assert cli.main(["solve", str(path), "-o", str(out), "--starts", "8", "--seed", "0",
                      "--no-plot", "--quiet"]) == 0
-    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert [r["waypoint"] for r in summary["trajectory"]["replaced_waypoints"]] == [1]
     forms = pd.read_csv(out / "formations.csv")
     w1 = forms[forms["waypoint"] == 1]
     q = w1[["x", "y", "z"]].to_numpy()
@@ -154,6 +152,15 @@ def test_a_waypoint_formation_on_another_branch_is_replaced_by_the_arrival(tmp_p
     assert np.abs(lengths - np.linspace(1.0, 1.5, 14)).max() < 1e-6
     i, j = np.triu_indices(14, 1)
     assert np.linalg.norm(q[i] - q[j], axis=1).min() >= 0.7 - 1e-6
+    # the premise first: the mission's own formation there is another branch
+    system = fo.system_from_dict(data, source="ring14.yaml")
+    mission = fo.solve_mission(system, fo.SolverOptions(seed=0, starts=8))
+    qm = mission.formations[1].positions_m
+    turn = np.linalg.norm((qm - p) / np.linalg.norm(qm - p, axis=1)[:, None]
+                          - c / lengths[:, None], axis=1)
+    assert turn.max() > 0.25, "premise: the mission's formation is on the path's branch"
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert [r["waypoint"] for r in summary["trajectory"]["replaced_waypoints"]] == [1]
     f = T[:, None] * c / lengths[:, None]
     weight = 0.25 * 14 * G
     assert np.abs(f.sum(axis=0) - [0.0, 0.0, weight]).max() < 1e-6 * weight
@@ -163,10 +170,41 @@ def test_a_waypoint_formation_on_another_branch_is_replaced_by_the_arrival(tmp_p
     traj = pd.read_csv(out / "trajectory.csv")
     last = traj[traj["t"] == traj["t"].max()][["x", "y", "z"]].to_numpy()
     assert np.abs(last - q).max() < 1e-6
-    # the premise: the mission's own formation there is another branch
-    system = fo.system_from_dict(data, source="ring14.yaml")
-    mission = fo.solve_mission(system, fo.SolverOptions(seed=0, starts=8))
-    qm = mission.formations[1].positions_m
-    turn = np.linalg.norm((qm - p) / np.linalg.norm(qm - p, axis=1)[:, None]
-                          - c / lengths[:, None], axis=1)
-    assert turn.max() > 0.25
+
+
+def test_the_smooth_path_is_refused_where_it_breaks_a_bound_it_does_not_model():
+    """Altitude bounds and min_tension are not modelled by the smooth path: a path 1 cm under
+    min_altitude, or with a cable below min_tension, is refused (hand-made arrays)."""
+    from formation_opt.trajectory._kinks import _outside_bounds
+
+    data = ring_team_data(4)
+    data["constraints"].update({"min_altitude": 1.0, "min_tension": 2.0})
+    system = fo.system_from_dict(data, source="bounds.yaml")
+    q = np.zeros((5, 4, 3))
+    q[..., 2] = 1.2
+    F = np.zeros((5, 4, 3))
+    F[..., 2] = 3.0
+    assert _outside_bounds(system, q, F, 0.005) is None
+    q[2, 1, 2] = 0.99
+    assert "min_altitude" in _outside_bounds(system, q, F, 0.005)
+    q[2, 1, 2] = 0.996                                  # within distance_tol: accepted
+    assert _outside_bounds(system, q, F, 0.005) is None
+    F[3, 2, 2] = 1.5
+    assert "min_tension" in _outside_bounds(system, q, F, 0.005)
+
+
+def test_with_formations_judges_the_audit_of_a_replaced_waypoint_again():
+    from dataclasses import replace
+
+    from conftest import DATA
+
+    system = fo.load_system(DATA / "point_mass_ch8.yaml")
+    mission = fo.solve_mission(system, fo.SolverOptions(seed=0), audit_starts=3)
+    f = mission.formations[0]
+    best = mission.audit[0]["best_cost_w"]
+    dearer = replace(f, cost_w=best * 1.01)               # 1 % above the audit's best
+    m2 = fo.with_formations(mission, [dearer])
+    a = m2.audit[0]
+    assert a["replaced"] and not a["matches"] and a["mission_cost_w"] == best * 1.01
+    assert a["excess_rel"] == pytest.approx(0.01, rel=1e-9)
+    assert fo.with_formations(mission, [f]).audit[0] is mission.audit[0]   # unchanged: kept

@@ -17,7 +17,7 @@ from ._clearance import (
 from ._dynamic import Motion, inertia_matrix, inertial_moment, payload_inertia
 from ._feasibility import necessary_conditions
 from ._margins import WARN_FRACTION, margin_line, margin_summary
-from ._mission import MissionResult, audit_mission, solve_mission
+from ._mission import MissionResult, audit_mission, solve_mission, with_formations
 from ._output import stage_formations_figure, terminal_summary, write_outputs
 from ._plot import SMALL_TEAM, drone_colorbar, drone_colors, equal_aspect_3d
 from ._problem import FormationProblem, SolverOptions
@@ -26,7 +26,7 @@ from ._verify import FormationCheck, verify_formation
 
 __all__ = [
     "Motion", "inertia_matrix", "inertial_moment", "payload_inertia",
-    "necessary_conditions", "MissionResult", "audit_mission", "solve_mission",
+    "necessary_conditions", "MissionResult", "audit_mission", "solve_mission", "with_formations",
     "FormationProblem", "SolverOptions", "FormationResult", "FormationSolver", "solve_formation",
     "FormationCheck", "verify_formation", "write_outputs", "stage_formations_figure", "terminal_summary",
     "equal_aspect_3d", "SMALL_TEAM", "drone_colors", "drone_colorbar", "WARN_FRACTION", "margin_line", "margin_summary", "checked_pairs",

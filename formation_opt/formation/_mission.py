@@ -9,7 +9,7 @@ previous waypoint's is kept, so drone identities stay continuous.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -115,6 +115,26 @@ def solve_mission(system: System, options: SolverOptions | None = None, *,
     return MissionResult(success=not bad, status=status, message=msg, formations=out,
                          times_s=np.array([w.t_s for w in wps]), solve_time_s=solve_time,
                          audit=audit)
+
+
+def with_formations(mission: MissionResult, formations: list[FormationResult],
+                    rtol: float = 1e-5) -> MissionResult:
+    """``mission`` with some waypoint formations replaced (the trajectory's arrivals, see
+    ``trajectory.waypoint_formations``); the audit entries of the replaced waypoints are
+    re-judged against their new cost (``replaced: true``), the others are kept."""
+    audit = None
+    if mission.audit is not None:
+        audit = []
+        for a, old, new in zip(mission.audit, mission.formations, formations):
+            if new is old:
+                audit.append(a)
+                continue
+            best, cost = a["best_cost_w"], new.cost_w
+            finite = bool(np.isfinite(best))
+            audit.append({**a, "mission_cost_w": cost, "replaced": True,
+                          "matches": bool(finite and cost <= best * (1 + rtol) + 1e-12),
+                          "excess_rel": cost / best - 1 if finite else None})
+    return replace(mission, formations=list(formations), audit=audit)
 
 
 def audit_mission(solver: FormationSolver, formations: list[FormationResult], starts: int,

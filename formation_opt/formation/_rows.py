@@ -17,6 +17,9 @@ from ._spread import SPREAD_PAIR_FACTOR
 # warm re-solves through deep overlaps (0.1 d) took 150-500 IPOPT iterations at the n = 100
 # ring, from 0.83 d 18 iterations
 WARM_REGROW_RATIO = 0.5
+# rounds of cable-clearance rows of a small team before the whole multistart is solved again
+# with them (the 12-drone ring of docs/performance.md needed 10-12)
+CLEARANCE_ROUNDS = 40
 
 
 def carry_multipliers(old_nlp, new_nlp, lam_g: np.ndarray) -> np.ndarray:
@@ -98,12 +101,19 @@ class RowsMixin:
                     new_clr |= add_clr
             if not new and not new_clr:
                 return
-            if rnd == max_rounds or self._out_of_time():
+            if self.safe_pairs is None and not self._out_of_time():
+                # a small team (all safe pairs): only clearance rounds, which max_growth_rounds
+                # (the active set's cap) never bounded; past CLEARANCE_ROUNDS the caller's
+                # clearance re-solve takes over, as before
+                if rnd == CLEARANCE_ROUNDS:
+                    return
+            elif rnd == max_rounds or self._out_of_time():
                 why = (f"time limit ({self.options.time_limit_s:g} s) reached"
                        if rnd < max_rounds else f"max_growth_rounds={max_rounds} reached")
-                self._limits.append(f"{why} while {len(redo)} of {len(attempts)} candidates "
-                                    f"still broke a safe distance or cable clearance without an "
-                                    f"NLP row")
+                note = (f"{why} while {len(redo)} of {len(attempts)} candidates still broke a "
+                        f"safe distance or cable clearance without an NLP row")
+                if note not in self._limits:     # (a clearance re-solve repeats the rounds)
+                    self._limits.append(note)
                 return
             if new:
                 self.safe_pairs |= new

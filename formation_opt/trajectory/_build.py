@@ -30,7 +30,7 @@ from scipy.optimize import brentq
 from ..formation import FormationSolver, MissionResult
 from ..model import System, matrix_to_rpy
 from ._continuation import JUMP_TOL, SegmentPath, continue_segment, hold_path  # noqa: F401 (re-exported)
-from ._kinks import smooth_kinked_path
+from ._kinks import smooth_kinked_path, spline_problem
 from ._options import TrajectoryOptions, check_sample_budget
 from ._polynomial import (
     compose_law,
@@ -369,12 +369,12 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
         warnings.append(f"waypoint {r['waypoint']}: the mission's formation ({r['mission_cost_w']:.2f} W) "
                         f"is on another branch than the one the path arrives at; the trajectory "
                         f"flies through the arrival's formation instead ({r['cost_w']:.2f} W, "
-                        f"{d * 100:+.2f} %), which replaces it in the outputs")
+                        f"{d * 100:+.2f} %), which replaces it in solve's outputs (in Python: "
+                        f"fo.with_formations(mission, report.trajectory.waypoint_formations))")
     for info in smoothed:        # branch switches and failed formations have their own reports
-        if info.get("cause") in ("altitude", "no_smooth_path"):
+        if info.get("cause") in ("altitude", "no_smooth_path", "bounds"):
             warnings.append(f"segment {info['segment']}: the spline through the formations "
-                            f"comes {info['spline_shortfall_m'] * 1000:.3g} mm inside the safe "
-                            f"distance and was kept: {info['reason']}")
+                            f"{spline_problem(info)} and was kept: {info['reason']}")
     for p in paths:
         for sw in p.switches:
             names = ", ".join(system.names[i] for i in sw["drones"])

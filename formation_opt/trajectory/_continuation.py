@@ -112,7 +112,10 @@ def continue_segment(solver: FormationSolver, index: int, f0: FormationResult,
 
     def solve_at(s: float, warm: FormationResult, record: bool = True) -> FormationResult | None:
         path.solves += 1
-        pos, R = pose.position(s), pose.rotation(s)[0]
+        if s == 1.0:        # the waypoint's own pose (the path's can be an ulp off)
+            pos, R = f1.position_m, f1.rotation
+        else:
+            pos, R = pose.position(s), pose.rotation(s)[0]
         # refresh=0: stay on the branch being followed (no fresh-start comparison); a failed
         # warm start still falls back to the solver's multistart
         r = solver.solve(pos, R, warm=warm, rng=rng, previous_positions_m=warm.positions_m,

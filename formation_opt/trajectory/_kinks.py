@@ -61,9 +61,29 @@ def path_errors(system: System, pose, s: np.ndarray, positions_m) -> tuple[float
     return short, cable
 
 
-def _altitude_constrained(system: System) -> bool:
+def spline_problem(info: dict) -> str:
+    """What the spline through the formations did wrong, in words (from :func:`smooth_kinked_path`)."""
+    parts = []
+    if info["spline_shortfall_m"] > 0:
+        parts.append(f"came {info['spline_shortfall_m'] * 1000:.3g} mm inside the safe distance")
+    if not parts or info["spline_cable_error_m"] > 0.5 * info.get("cable_tol_m", np.inf):
+        parts.append(f"left a cable length by {info['spline_cable_error_m'] * 1000:.3g} mm")
+    return " and ".join(parts)
+
+
+def _outside_bounds(system: System, q: np.ndarray, F: np.ndarray, tol_m: float) -> str | None:
+    """Which bound the smooth path breaks, that the smoothing does not model: an altitude
+    bound (by more than ``tol_m``) or ``min_tension`` (by more than 1e-6 N)."""
     c = system.constraints
-    return bool(c.equal_altitude) or c.min_altitude_m is not None or c.max_altitude_m is not None
+    z = q[..., 2]
+    if c.min_altitude_m is not None and z.min() < c.min_altitude_m - tol_m:
+        return f"it goes below min_altitude ({z.min():.4g} m)"
+    if c.max_altitude_m is not None and z.max() > c.max_altitude_m + tol_m:
+        return f"it goes above max_altitude ({z.max():.4g} m)"
+    tension = np.linalg.norm(F, axis=-1)
+    if tension.min() < c.min_tension_n - 1e-6:
+        return f"its least tension {tension.min():.4g} N is below min_tension"
+    return None
 
 
 def smooth_kinked_path(system: System, path, distance_tol_m: float, cable_tol_m: float) -> dict | None:
@@ -75,11 +95,12 @@ def smooth_kinked_path(system: System, path, distance_tol_m: float, cable_tol_m:
     ``spline_cable_error_m``, ``smooth`` (whether the smooth path replaced the spline),
     ``degree`` (of the internal forces), ``shortfall_m`` (of the smooth path),
     ``max_deviation_m`` (from the solved formations at their ``s``), or ``cause``
-    ("branch_switch", "formation_failed", "altitude", "no_smooth_path") and ``reason`` when it
-    did not; None when the spline passes. Not tried where the formation changes branch or a
-    continuation solve failed (both reported on their own; no smooth path of the internal
-    forces joins two branches), nor on systems that constrain altitudes (the smooth path does
-    not model them).
+    ("branch_switch", "formation_failed", "altitude", "no_smooth_path", "bounds") and
+    ``reason`` when it did not; None when the spline passes. Not tried where the formation
+    changes branch or a continuation solve failed (both reported on their own; no smooth path
+    of the internal forces joins two branches), nor with ``equal_altitude`` (which it does not
+    model); not kept when it leaves an altitude bound or falls below ``min_tension`` (neither
+    modelled).
     """
     s = np.asarray(path.s, float)
     if len(s) < 3:
@@ -90,17 +111,19 @@ def smooth_kinked_path(system: System, path, distance_tol_m: float, cable_tol_m:
     short, cable = path_errors(system, path.pose, grid, spline_in_s(s, q)(grid))
     if short <= 0.5 * distance_tol_m and cable <= 0.5 * cable_tol_m:
         return None
+    short = short if short > 0.5 * distance_tol_m else 0.0   # (report what fired)
     info = {"segment": int(path.index), "spline_shortfall_m": short,
-            "spline_cable_error_m": cable, "smooth": False}
+            "spline_cable_error_m": cable, "cable_tol_m": float(cable_tol_m), "smooth": False}
     if path.switches:
         return {**info, "cause": "branch_switch",
                 "reason": "the formation changes branch along the segment"}
     if path.failed_s:
         return {**info, "cause": "formation_failed",
                 "reason": "a formation along the segment failed"}
-    if _altitude_constrained(system):
+    if system.constraints.equal_altitude:
         return {**info, "cause": "altitude",
-                "reason": "the system constrains altitudes, which the smooth path does not model"}
+                "reason": "the system asks for equal altitudes, which the smooth path does not "
+                          "model"}
     forces = np.stack([cable_forces(system, f.positions_m, f.tensions_n,
                                     attachment_points(system, f.position_m, f.rotation))
                        for f in path.formations])
@@ -111,6 +134,9 @@ def smooth_kinked_path(system: System, path, distance_tol_m: float, cable_tol_m:
     pos_spl, force_spl, degree = smooth
     fine = np.linspace(0.0, 1.0, DENSE_PER_SEGMENT + 1)
     qf, Ff = pos_spl(fine), force_spl(fine)
+    broken = _outside_bounds(system, qf, Ff, distance_tol_m)
+    if broken is not None:
+        return {**info, "cause": "bounds", "reason": f"the smooth path breaks a bound: {broken}"}
     new_short, _ = path_errors(system, path.pose, fine, qf)
     path.samples = {
         "s": fine, "positions_m": qf,

@@ -62,6 +62,7 @@ from ._crazyswarm import piece_warnings, write_crazyswarm
 from ._diagnose import diagnose
 from ._dynamic import check_inertia, dynamic_settings
 from ._figures import FIGURES, figure_3d, figure_power, figure_time
+from ._kinks import spline_problem
 from ._options import check_sample_budget, grid_size, parse_options
 from ._polynomial import compose_law, law_derivatives
 
@@ -582,12 +583,12 @@ def _smoothed_text(smoothed: list[dict]) -> str:
     if not done:
         return ""
     segs = ", ".join(str(d["segment"]) for d in done)
-    worst = max(d["spline_shortfall_m"] for d in done)
+    worst = max(done, key=lambda d: (d["spline_shortfall_m"], d["spline_cable_error_m"]))
     dev = max(d["max_deviation_m"] for d in done)
     return (f"; segment{'s' if len(done) > 1 else ''} {segs}: the spline through the formations "
-            f"came {worst * 1000:.3g} mm inside the safe distance (the formations kink where a "
-            f"pair starts to bind), so the references follow a smooth balanced path instead "
-            f"(at most {dev * 100:.3g} cm from the formations)")
+            f"{spline_problem(worst)} (the formations kink where a pair starts to bind), so the "
+            f"references follow a smooth balanced path instead (at most {dev * 100:.3g} cm from "
+            f"the formations)")
 
 
 def write_trajectories(system: System, mission: MissionResult,
