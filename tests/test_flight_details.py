@@ -11,17 +11,34 @@ import cli
 from conftest import DATA
 
 
-def test_formations_csv_has_planned_and_flown_times(tmp_path):
+def _stretched_plate(tmp_path, segments=None):
+    """Solve rigid_plate_4 (its first ``segments`` segments) with a max_speed that stretches
+    it; returns (output folder, the summary's trajectory report)."""
     d = yaml.safe_load(open(DATA / "rigid_plate_4.yaml"))
+    if segments is not None:
+        d["mission"]["waypoints"] = d["mission"]["waypoints"][:segments + 1]
     d["trajectory"] = {"rate_hz": 20, "intermediate": 3, "max_speed": 0.2}   # forces stretching
     f = tmp_path / "m.yaml"
     f.write_text(yaml.safe_dump(d))
     out = tmp_path / "o"
     assert cli.main(["solve", str(f), "-o", str(out), "--quiet", "--no-plot"]) == 0
-    rep = json.loads((out / "summary.json").read_text())["trajectory"]
+    return out, json.loads((out / "summary.json").read_text())["trajectory"]
+
+
+def test_one_stretched_segment_is_singular(tmp_path):
+    """Report messages count in words that agree with the count."""
+    _, rep = _stretched_plate(tmp_path, segments=1)
+    assert len(rep["stretched_segments"]) == 1
+    assert rep["message"].startswith("1 segment, ")
+    assert "; 1 segment stretched" in rep["message"]
+
+
+def test_formations_csv_has_planned_and_flown_times(tmp_path):
+    out, rep = _stretched_plate(tmp_path)
     assert rep["stretched_segments"]
     df = pd.read_csv(out / "formations.csv").drop_duplicates("waypoint")
-    assert df["t"].tolist() == [w["t"] for w in d["mission"]["waypoints"]]
+    planned = yaml.safe_load(open(DATA / "rigid_plate_4.yaml"))["mission"]["waypoints"]
+    assert df["t"].tolist() == [w["t"] for w in planned]
     assert df["t_flown"].tolist() == pytest.approx(rep["waypoint_times_s"], abs=1e-6)
     assert df["t_flown"].iloc[-1] > df["t"].iloc[-1] + 1.0
 

@@ -29,6 +29,12 @@ def _line_width(n: int, small: float) -> float:
     return small if n <= SMALL_TEAM else small * max(0.5, 1 - (n - SMALL_TEAM) / 60)
 
 
+def _team(traj: Trajectory) -> tuple:
+    """``(system, names, n, large, colors)`` of the figures (a colorbar above SMALL_TEAM)."""
+    sysm = traj.system
+    return sysm, sysm.names, sysm.n, sysm.n > SMALL_TEAM, drone_colors(sysm.n)
+
+
 def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray]):
     """trajectory_3d.png: payload, references, predicted drones, cables at the waypoints.
 
@@ -40,10 +46,7 @@ def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray]):
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
-    sysm = traj.system
-    names, n = sysm.names, sysm.n
-    large = n > SMALL_TEAM
-    colors = drone_colors(n)
+    sysm, names, n, large, colors = _team(traj)
     fig = Figure(figsize=(8, 7))
     if large:                                     # room on the right for the drone colorbar
         fig.subplots_adjust(left=0.0, right=0.86)
@@ -88,10 +91,7 @@ def figure_time(traj: Trajectory, pl: dict[str, np.ndarray]):
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
 
-    sysm = traj.system
-    names, n = sysm.names, sysm.n
-    large = n > SMALL_TEAM
-    colors = drone_colors(n)
+    sysm, names, n, large, colors = _team(traj)
     t, thrust, wt = pl["t"], pl["thrust"], traj.waypoint_times
     fig = Figure(figsize=(12, 9))
     fig.subplots_adjust(left=0.07, right=0.9 if large else 0.98, top=0.94, bottom=0.07,
@@ -134,10 +134,7 @@ def figure_power(traj: Trajectory, pl: dict[str, np.ndarray]):
     """power.png: total and per-drone power along the mission."""
     from matplotlib.figure import Figure
 
-    sysm = traj.system
-    names, n = sysm.names, sysm.n
-    large = n > SMALL_TEAM
-    colors = drone_colors(n)
+    sysm, names, n, large, colors = _team(traj)
     t, thrust, wt = pl["t"], pl["thrust"], traj.waypoint_times
     fig = Figure(figsize=(9, 6))
     fig.subplots_adjust(left=0.1, right=0.88 if large else 0.98, top=0.93, bottom=0.09,
