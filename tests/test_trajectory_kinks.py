@@ -33,7 +33,10 @@ def flown(tmp_path_factory):
     data = ring_team_data(N)
     data["mission"] = {"waypoints": WAYPOINTS}
     system = fo.system_from_dict(data, source="ring22.yaml")
-    solver = fo.FormationSolver(system, fo.SolverOptions(seed=0, starts=8))
+    # (the barrier update pinned: this case is about the trajectory, and the formations a
+    # multistart lands on depend on it)
+    solver = fo.FormationSolver(system, fo.SolverOptions(seed=0, starts=8,
+                                                         ipopt={"mu_strategy": "adaptive"}))
     mission = fo.solve_mission(system, solver=solver)
     assert mission.success
     out = tmp_path_factory.mktemp("kinks")

@@ -17,10 +17,11 @@ from ._problem import FormationProblem, SolverOptions
 _EPS_THRUST = 1e-12  # keeps ||mu||^1.5 twice differentiable at mu = 0 (never reached in hover)
 # cold solves of teams above this size get IPOPT's adaptive barrier update (docs/performance.md,
 # "The barrier update of mid-size teams", re-checked at real tilts in "Deterministic starts
-# carried with the payload"): from the spread starts it found lower minima more often at n = 40
-# and 50, while at n = 13-24 the monotone default was 1.04-1.31x faster and lower in 21 of 48
-# cases (higher in 5). Warm solves use it from large_team on.
-ADAPTIVE_MU_ABOVE_N = 20
+# carried with the payload" and for n = 20-30 in "The barrier threshold raised to 28"): from
+# the spread starts it found lower minima more often at n = 30-50, while at n = 13-28 the
+# monotone default was as fast or faster (1.01-1.31x) and lower on average (n = 22-28: lower in
+# 28 of 64 cases, higher in 18). Warm solves use it from large_team on.
+ADAPTIVE_MU_ABOVE_N = 28
 
 
 @dataclass(frozen=True)
