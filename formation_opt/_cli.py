@@ -27,7 +27,7 @@ from .formation import (
 )
 from .model import load_system
 from .trajectory import parse_options as parse_trajectory_options
-from .trajectory import planned_files, write_trajectories
+from .trajectory import planned_files, planned_solves, write_trajectories
 
 DEFAULT_MISSION_NAME = "point_mass_ch8.yaml"
 FORMATION_FILES = ("formations.csv", "summary.json", "formations.png")
@@ -97,11 +97,7 @@ def run_solve(args: argparse.Namespace) -> int:
         extra: dict = {}
         traj_report = None
         if mission.success and topts is not None:
-            # the continuation's formations, and with trajectory.dynamic the dynamic ones
-            # (interior points of max(6, intermediate // 2 + 2), see trajectory._dynamic)
-            per = max(topts.intermediate, 1) + (max(6, topts.intermediate // 2 + 2) - 2
-                                                if topts.dynamic else 0)
-            est = (n_wp - 1) * per or None
+            est = planned_solves(topts, n_wp - 1)
             with Progress("solve: trajectory", est, enabled=not quiet) as prog:
                 solver.on_solve = prog.update
                 traj_report = write_trajectories(system, mission, out, solver=solver, plot=plot)

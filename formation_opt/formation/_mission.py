@@ -18,6 +18,8 @@ from ..model import System
 from ._problem import SolverOptions
 from ._solver import FormationResult, FormationSolver
 
+AUDIT_RTOL = 1e-5     # a waypoint's cost this close to the audit's best (or below) matches it
+
 
 @dataclass(frozen=True, eq=False)
 class MissionResult:
@@ -118,7 +120,7 @@ def solve_mission(system: System, options: SolverOptions | None = None, *,
 
 
 def with_formations(mission: MissionResult, formations: list[FormationResult],
-                    rtol: float = 1e-5) -> MissionResult:
+                    rtol: float = AUDIT_RTOL) -> MissionResult:
     """``mission`` with some waypoint formations replaced (the trajectory's arrivals, see
     ``trajectory.waypoint_formations``); the audit entries of the replaced waypoints are
     re-judged against their new cost (``replaced: true``), the others are kept."""
@@ -138,7 +140,7 @@ def with_formations(mission: MissionResult, formations: list[FormationResult],
 
 
 def audit_mission(solver: FormationSolver, formations: list[FormationResult], starts: int,
-                  seed: int = 1, progress: bool = False, rtol: float = 1e-5) -> list[dict]:
+                  seed: int = 1, progress: bool = False, rtol: float = AUDIT_RTOL) -> list[dict]:
     """Compare each waypoint's answer with the best of ``starts`` cold random starts.
 
     Returns

@@ -67,8 +67,7 @@ class RowsMixin:
         about 80 from its own start, and lower; docs/performance.md) when the broken pairs are
         still at least ``WARM_REGROW_RATIO`` of their distance apart, else (or if the warm
         solve fails) from its own start; a small team's cold from where it stopped (from its
-        own start if that fails). The others
-        are kept as they are. An attempt whose cables came too close gets the cable-clearance
+        own start if that fails). The others are kept as they are. An attempt whose cables came too close gets the cable-clearance
         rows of the pairs that came close in it the same way, for every team size (a 12-drone
         ring needed 12 such rounds, and each had re-run the whole 48-start multistart: 21 s
         for one waypoint, docs/performance.md).
@@ -101,13 +100,13 @@ class RowsMixin:
                     new_clr |= add_clr
             if not new and not new_clr:
                 return
-            if self.safe_pairs is None and not self._out_of_time():
-                # a small team (all safe pairs): only clearance rounds, which max_growth_rounds
-                # (the active set's cap) never bounded; past CLEARANCE_ROUNDS the caller's
-                # clearance re-solve takes over, as before
-                if rnd == CLEARANCE_ROUNDS:
-                    return
-            elif rnd == max_rounds or self._out_of_time():
+            # a small team (all safe pairs) has only clearance rounds, which max_growth_rounds
+            # (the active set's cap) never bounded; past CLEARANCE_ROUNDS the caller's clearance
+            # re-solve takes over, as before
+            small = self.safe_pairs is None
+            if small and rnd == CLEARANCE_ROUNDS and not self._out_of_time():
+                return
+            if (not small and rnd == max_rounds) or self._out_of_time():
                 why = (f"time limit ({self.options.time_limit_s:g} s) reached"
                        if rnd < max_rounds else f"max_growth_rounds={max_rounds} reached")
                 note = (f"{why} while {len(redo)} of {len(attempts)} candidates still broke a "
@@ -123,23 +122,17 @@ class RowsMixin:
                 self._progress.total += len(redo)      # the re-solves of this growth round
             for k in redo:
                 a = attempts[k]
+                b = None
                 if not large:
                     b = self._run("cold", a.x, par, origin=a.origin)
-                    if not b.status.success and a.x0 is not None:
-                        # (where it stopped can be degenerate for the new rows, e.g. a drone
-                        # exactly on another cable): from its own start, with the rows
-                        b = self._run("cold", a.x0, par, origin=a.origin)
-                    if a.x0 is not None:     # its own start stays its start
-                        b.x0 = a.x0
-                    attempts[k] = b
-                    continue
-                b = None
-                if close[k] >= WARM_REGROW_RATIO or a.x0 is None:
+                elif close[k] >= WARM_REGROW_RATIO or a.x0 is None:
                     b = self._run("warm", a.x, par, carry_multipliers(old_nlp, self.nlp, a.lam_g),
                                   a.lam_x, origin=a.origin)
+                # from its own start, with the rows, when that failed (where it stopped can be
+                # degenerate for the new rows, e.g. a drone exactly on another cable)
                 if (b is None or not b.status.success) and a.x0 is not None:
                     b = self._run("cold", a.x0, par, origin=a.origin)
-                if a.x0 is not None:     # (a warm re-solve started from a.x)
+                if a.x0 is not None:     # its own start stays its start
                     b.x0 = a.x0
                 attempts[k] = b
 

@@ -12,6 +12,7 @@ from ._options import TrajectoryOptions, parse_options
 from ._output import (
     TrajectoryReport,
     planned_files,
+    planned_solves,
     sample,
     stale_trajectory_outputs,
     write_trajectories,
@@ -20,7 +21,7 @@ from ._references import reference_errors
 
 __all__ = [
     "TrajectoryOptions", "parse_options", "TrajectoryReport", "write_trajectories",
-    "stale_trajectory_outputs", "planned_files", "sample", "read_crazyswarm", "write_crazyswarm",
+    "stale_trajectory_outputs", "planned_files", "planned_solves", "sample", "read_crazyswarm", "write_crazyswarm",
     "DynamicSettings", "dynamic_settings", "check_dynamic_inputs", "reference_errors",
     "safe_name",
 ]

@@ -29,7 +29,7 @@ from scipy.optimize import brentq
 
 from ..formation import FormationSolver, MissionResult
 from ..model import System, matrix_to_rpy
-from ._continuation import JUMP_TOL, SegmentPath, continue_segment, hold_path  # noqa: F401 (re-exported)
+from ._continuation import SegmentPath, continue_segment, hold_path
 from ._kinks import smooth_kinked_path, spline_problem
 from ._options import TrajectoryOptions, check_sample_budget
 from ._polynomial import (

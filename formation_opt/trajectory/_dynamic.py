@@ -32,7 +32,8 @@ from scipy.interpolate import make_interp_spline, make_lsq_spline
 
 from ..core import InputError
 from ..formation import FormationResult, FormationSolver, Motion, inertial_moment, payload_inertia
-from ..model import E_Z, System, attachment_points, cable_forces, stiffness_matrix
+from ..model import E_Z, System, stiffness_matrix
+from ._kinks import formation_forces, point_errors
 from ._polynomial import REST_ORDER, PosePath, compose_law, law_derivatives, spline_in_s
 from ._references import feedforward_of, largest_step_s, reference_errors
 from ._smooth import settle_pieces, smooth_motion
@@ -183,11 +184,6 @@ class DynamicSegment:
                 "force_err": force_err, "moment_err": moment_err}
 
 
-def _forces(system: System, fr: FormationResult) -> np.ndarray:
-    return cable_forces(system, fr.positions_m, fr.tensions_n,
-                        attachment_points(system, fr.position_m, fr.rotation))
-
-
 def dynamic_segment(solver: FormationSolver, fit, shape: str, settings: DynamicSettings,
                     rng: np.random.Generator, min_points: int = 12,
                     opts_tol: tuple[float, float] = (0.005, 0.01)) -> DynamicSegment:
@@ -234,7 +230,7 @@ def dynamic_segment(solver: FormationSolver, fit, shape: str, settings: DynamicS
         fine = np.linspace(0.0, 1.0, 101)
         sf = law_derivatives(shape, fine)[0][:, None, None]
         q0, q1 = forms[0].positions_m, forms[-1].positions_m
-        f0, f1 = _forces(system, forms[0]), _forces(system, forms[-1])
+        f0, f1 = formation_forces(system, forms[0]), formation_forces(system, forms[-1])
         return DynamicSegment(tau, s, forms, make_interp_spline(fine, q0 + (q1 - q0) * sf, k=5),
                               make_interp_spline(fine, f0 + (f1 - f0) * sf, k=5), 0, 0.0, 0.0)
     for it in range(1, settings.iterations + 1):  # noqa: B007 (it is reported)
@@ -269,7 +265,7 @@ def dynamic_segment(solver: FormationSolver, fit, shape: str, settings: DynamicS
             # the smooth motion keeps the constraints itself: the formations solved so far are
             # its data, and refining them (below) is needed only when it fails
             smooth = smooth_motion(system, path.pose, shape, tau,
-                                   np.stack([_forces(system, fr) for fr in forms]), wrench,
+                                   np.stack([formation_forces(system, fr) for fr in forms]), wrench,
                                    min(0.5 * opts_tol[0], DISTANCE_REFINE_M))
             if smooth is not None:
                 break
@@ -300,7 +296,7 @@ def dynamic_segment(solver: FormationSolver, fit, shape: str, settings: DynamicS
             tau = np.insert(tau, k + 1, tm)
             forms.insert(k + 1, r)
             acc = np.insert(acc, k + 1, am, axis=0)
-    f = np.stack([_forces(system, fr) for fr in forms])
+    f = np.stack([formation_forces(system, fr) for fr in forms])
     s = law_derivatives(shape, tau)[0]
     D2 = _second_derivative_matrix(tau)
     D2q = D2 if _steps_allowed(solver.system, settings, shape) else None
@@ -312,6 +308,12 @@ def dynamic_segment(solver: FormationSolver, fit, shape: str, settings: DynamicS
         force_spl = _rest_spline(tau, f, D2f)
     return DynamicSegment(tau, s, forms, pos_spl, force_spl, it, change, mismatch,
                           sorted(failed_s + [float(s[k]) for k in failed if k >= 0]), solves)
+
+
+def dynamic_points(intermediate: int) -> int:
+    """Dynamic formations per segment, ends included, for ``intermediate`` continuation ones
+    (before refinement)."""
+    return max(MIN_POINTS, intermediate // 2 + 2)
 
 
 def _steps_fit(system: System, settings: DynamicSettings, shape: str) -> bool:
@@ -371,19 +373,7 @@ def _bad_intervals(system: System, pose: PosePath, shape: str, tau: np.ndarray,
     spl = _rest_spline(tau, np.stack([fr.positions_m for fr in forms]),
                        _second_derivative_matrix(tau))
     fine = np.linspace(0.0, 1.0, 16 * len(tau) + 1)
-    q = spl(fine)
-    R = pose.rotation(law_derivatives(shape, fine)[0])
-    p = pose.position(law_derivatives(shape, fine)[0])[:, None, :] + np.einsum(
-        "kab,ib->kia", R, system.payload.attachments_m)
-    cerr = np.abs(np.linalg.norm(q - p, axis=-1) - system.cable_lengths_m[None, :]).max(axis=1)
-    ds = system.constraints.safe_distance_m
-    n = system.n
-    short = np.zeros(len(fine))
-    for i in range(n):
-        for j in range(i + 1, n):
-            if ds[i, j] > 0:
-                d = np.linalg.norm(q[:, i] - q[:, j], axis=-1)
-                short = np.maximum(short, ds[i, j] - d)
+    short, cerr = point_errors(system, pose, law_derivatives(shape, fine)[0], spl(fine))
     badpt = (short > min(0.5 * tols[0], DISTANCE_REFINE_M)) | (cerr > 0.5 * tols[1])
     k = np.clip(np.searchsorted(tau, fine[badpt], side="right") - 1, 0, len(tau) - 2)
     return sorted(set(int(x) for x in k if tau[x + 1] - tau[x] > 1e-3))
@@ -414,7 +404,7 @@ def apply_dynamic(system: System, solver: FormationSolver, fits: list, opts,
     dyn = []
     for k, f in enumerate(fits):
         dyn.append(dynamic_segment(solver, f, shape, settings, np.random.default_rng(2000 + k),
-                                   min_points=max(MIN_POINTS, opts.intermediate // 2 + 2),
+                                   min_points=dynamic_points(opts.intermediate),
                                    opts_tol=(opts.distance_tol, opts.cable_tol)))
     step = largest_step_s(system.controller, settings.step_s)
     t, seg, tau = _grid(fits, step)

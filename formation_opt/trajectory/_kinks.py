@@ -35,9 +35,9 @@ def _pairs(system: System) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return i[keep], j[keep], ds[i, j][keep]
 
 
-def path_errors(system: System, pose, s: np.ndarray, positions_m) -> tuple[float, float]:
-    """Largest safe-distance shortfall and cable-length error (m) of drone positions along
-    the pose path.
+def point_errors(system: System, pose, s: np.ndarray, positions_m) -> tuple[np.ndarray, np.ndarray]:
+    """Safe-distance shortfall and cable-length error (m) of drone positions along the pose
+    path, per point.
 
     Parameters
     ----------
@@ -47,18 +47,31 @@ def path_errors(system: System, pose, s: np.ndarray, positions_m) -> tuple[float
 
     Returns
     -------
-    (shortfall_m, cable_error_m) : tuple of float
-        ``max(d_s_ij - |q_i - q_j|, 0)`` over pairs and points, ``max | |q_i - p_i| - l_i |``.
+    (shortfall_m, cable_error_m) : ndarray, shape (K,) each
+        ``max(d_s_ij - |q_i - q_j|, 0)`` over the pairs, ``max_i | |q_i - p_i| - l_i |``.
     """
     q = np.asarray(positions_m, float)
     ii, jj, ds = _pairs(system)
-    short = 0.0
+    short = np.zeros(len(q))
     if len(ii):
-        short = max(0.0, float((ds[None, :] - np.linalg.norm(q[:, ii] - q[:, jj], axis=-1)).max()))
+        short = np.maximum(short, (ds[None, :] - np.linalg.norm(q[:, ii] - q[:, jj], axis=-1))
+                           .max(axis=1))
     pos, R = np.atleast_2d(pose.position(s)), pose.rotation(s)
     p = pos[:, None, :] + np.einsum("kab,ib->kia", R, system.payload.attachments_m)
-    cable = float(np.abs(np.linalg.norm(q - p, axis=-1) - system.cable_lengths_m[None, :]).max())
+    cable = np.abs(np.linalg.norm(q - p, axis=-1) - system.cable_lengths_m[None, :]).max(axis=1)
     return short, cable
+
+
+def path_errors(system: System, pose, s: np.ndarray, positions_m) -> tuple[float, float]:
+    """The largest of :func:`point_errors` along the path: ``(shortfall_m, cable_error_m)``."""
+    short, cable = point_errors(system, pose, s, positions_m)
+    return float(short.max()), float(cable.max())
+
+
+def formation_forces(system: System, f) -> np.ndarray:
+    """The cable forces on the payload of a FormationResult ``f``, shape (n, 3)."""
+    return cable_forces(system, f.positions_m, f.tensions_n,
+                        attachment_points(system, f.position_m, f.rotation))
 
 
 def spline_problem(info: dict) -> str:
@@ -66,7 +79,7 @@ def spline_problem(info: dict) -> str:
     parts = []
     if info["spline_shortfall_m"] > 0:
         parts.append(f"came {info['spline_shortfall_m'] * 1000:.3g} mm inside the safe distance")
-    if not parts or info["spline_cable_error_m"] > 0.5 * info.get("cable_tol_m", np.inf):
+    if not parts or info["spline_cable_error_m"] > 0.5 * info["cable_tol_m"]:
         parts.append(f"left a cable length by {info['spline_cable_error_m'] * 1000:.3g} mm")
     return " and ".join(parts)
 
@@ -124,9 +137,7 @@ def smooth_kinked_path(system: System, path, distance_tol_m: float, cable_tol_m:
         return {**info, "cause": "altitude",
                 "reason": "the system asks for equal altitudes, which the smooth path does not "
                           "model"}
-    forces = np.stack([cable_forces(system, f.positions_m, f.tensions_n,
-                                    attachment_points(system, f.position_m, f.rotation))
-                       for f in path.formations])
+    forces = np.stack([formation_forces(system, f) for f in path.formations])
     smooth = smooth_static_path(system, path.pose, s, forces, SMOOTH_TOL_M)
     if smooth is None:
         return {**info, "cause": "no_smooth_path",

@@ -57,10 +57,11 @@ from ..formation import (
     segment_segment_distance,
 )
 from ..model import E_Z, System, check_drone_names, quat_to_matrix
-from ._build import JUMP_TOL, Trajectory, build_trajectory
+from ._build import Trajectory, build_trajectory
+from ._continuation import JUMP_TOL
 from ._crazyswarm import piece_warnings, write_crazyswarm
 from ._diagnose import diagnose
-from ._dynamic import check_inertia, dynamic_settings
+from ._dynamic import check_inertia, dynamic_points, dynamic_settings
 from ._figures import FIGURES, figure_3d, figure_power, figure_time
 from ._kinks import spline_problem
 from ._options import check_sample_budget, grid_size, parse_options
@@ -551,6 +552,13 @@ def is_trajectory_output(rel: str) -> bool:
     """Whether a file name relative to OUTDIR is one of this module's outputs."""
     return (rel in CSV_FILES or rel in FIGURE_FILES or rel.startswith("crazyswarm/")
             or rel.startswith(f"{REJECTED_DIR}/"))
+
+
+def planned_solves(opts, n_segments: int) -> int | None:
+    """Formation solves a trajectory run of ``n_segments`` segments plans (before refinement):
+    the continuation's, and the interior dynamic ones with ``opts.dynamic`` (for progress)."""
+    per = max(opts.intermediate, 1) + (dynamic_points(opts.intermediate) - 2 if opts.dynamic else 0)
+    return n_segments * per or None
 
 
 def planned_files(system: System, opts) -> list[str]:

@@ -214,9 +214,7 @@ def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
                 break
         if best is None:
             return None
-        _, q, F, deg, short = best
-    best = (q, F, deg, short)
-    q, F, deg, _ = best
+        _, q, F, deg, _ = best
     if rest:                            # at rest to the snap: drones and forces start flat
         z = np.zeros((n, 3))
         bc = ([(1, z), (2, z)], [(1, z), (2, z)])
