@@ -231,12 +231,15 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
     Sequential linearisation: the distances are linearised at the current coefficients (the
     exact Jacobian of ``q_i = p_i + l_i F_i / |F_i|``, which is linear in the coefficients
     through ``F``), and each step solves the linear least squares with those inequalities
-    (:func:`_lsi`, exact). Stops when the linearised step meets the distances. Returns the
-    coefficients (``c``'s shape) or None.
+    (:func:`_lsi_rows`, exact). Stops when the linearised step meets the distances. Returns
+    the coefficients (``c``'s shape) or None.
+
+    A distance row at sample ``k`` is ``Vf[k] (x) w`` (Kronecker product: the polynomial basis
+    at ``s_k`` times the internal-force direction that moves the pair), and is kept in that
+    factored form: the rows are never formed densely.
     """
     nl = Nb.shape[1]
     n = len(l)
-    ncol = Vf.shape[1]
     y = Y.ravel()
     ii = np.array([i for i, _ in pairs])
     jj = np.array([j for _, j in pairs])
@@ -247,6 +250,7 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
     # down to round-off: on a rank-deficient fit its coefficients can be huge)
     x = _lsi(A, y, np.zeros((0, c.size)), np.zeros(0), np.zeros_like(c))
     target = PLAN_MARGIN_M
+    active = np.zeros(0, dtype=np.int64)      # rows (k * P + pair) active at the last step
     for _ in range(iterations):
         q, F, Tn = motion(x)
         if Tn.min() <= 0:
@@ -263,57 +267,142 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
             proj = e - ue * (ue * e).sum(axis=1, keepdims=True)     # (I - u u^T) e
             w += sign * (l[drone] / Tn[k, drone])[:, None] * np.einsum(
                 "ca,cal->cl", proj, RN[k, drone])
-        J = (Vf[k][:, :, None] * w[:, None, :]).reshape(len(k), ncol * nl)
-        movable = np.abs(J).max(axis=1) > 1e-9 * np.abs(J).max()   # the waypoints are fixed
-        J, gk = J[movable], g[k, pr][movable]
+        V = Vf[k]                                                    # row = V (x) w
+        size = np.abs(V).max(axis=1) * np.abs(w).max(axis=1)        # max |row|
+        movable = size > 1e-9 * size.max() if len(size) else size > 0   # waypoints are fixed
+        V, w, gk, key = V[movable], w[movable], g[k, pr][movable], (k * len(pairs) + pr)[movable]
         if not len(gk) or gk.min() >= -ACCEPT_M:
             return x
         # linearised: g + J dx >= -ACCEPT_M / 2 (a sample that is short by less needs no move:
         # next to a waypoint, where J is tiny, it would need a large one)
-        x_new = _lsi(A, y, J, J @ x - gk - 0.5 * ACCEPT_M, np.zeros_like(x))
-        if x_new is None:
+        Jx = np.einsum("ca,ab,cb->c", V, x.reshape(V.shape[1], nl), w)
+        out = _lsi_rows(A, y, V, w, Jx - gk - 0.5 * ACCEPT_M, np.zeros_like(x),
+                        start=np.flatnonzero(np.isin(key, active)), group=key % len(pairs))
+        if out is None:
             return None
+        x_new, used = out
+        active = key[used]
         if np.abs(x_new - x).max() < 1e-9 * (1.0 + np.abs(x).max()):
             return x_new
         x = x_new
     return x
 
 
+LDP_TOL_M = 1e-10       # m; a row outside the working set broken by more than this joins it
+
+
 def _lsi(A_small: np.ndarray, y: np.ndarray, C: np.ndarray, d: np.ndarray, x_ref: np.ndarray,
          ridge: float = 1e-6):
     """``min ||A x - y||^2 + rho^2 ||x - x_ref||^2`` subject to ``C x >= d``, with
     ``A = kron(A_small, I)`` (the same fit for every internal-force component) (Lawson & Hanson's
-    LSI: reduced to a least distance problem, solved exactly by scipy's NNLS).
+    LSI: reduced to a least distance problem, solved exactly by scipy's NNLS; see
+    :func:`_ldp`).
 
     ``rho = ridge * sigma_max(A_small)``: the fit's matrix is rank deficient (more polynomial
     coefficients than the formations determine), and without the pull to ``x_ref`` the
     constraints would be met along its null space with unbounded coefficients. Returns None
     when the constraints are infeasible."""
-    from scipy.linalg import solve_triangular
-    from scipy.optimize import nnls
-
-    nx = x_ref.size
-    nl = nx // A_small.shape[1]
-    rho = ridge * max(float(np.linalg.norm(A_small, 2)), 1e-300)
-    # QR of [A; rho I] from that of the small per-component matrix (A = kron(A_small, I))
-    Qs, Rs = np.linalg.qr(np.vstack([A_small, rho * np.eye(A_small.shape[1])]))
-    Q, Rr = np.kron(Qs, np.eye(nl)), np.kron(Rs, np.eye(nl))
-    b = Q.T @ np.concatenate([y, rho * x_ref])
-    x_ls = solve_triangular(Rr, b)
+    Rs_inv, x_ls = _fit(A_small, y, x_ref, ridge)
+    nl = x_ref.size // Rs_inv.shape[0]
     h = d - C @ x_ls
     if not len(h) or h.max() <= 0.0:
         return x_ls
-    G = solve_triangular(Rr, C.T, trans="T").T                       # C R^-1
-    # least distance: min ||z|| s.t. G z >= h  <=>  NNLS on [G^T; h^T] u ~ e_{nx+1}
-    E = np.vstack([G.T, h[None, :]])
-    f = np.zeros(nx + 1)
-    f[-1] = 1.0
-    u, _ = nnls(E, f, maxiter=50 * E.shape[1])
-    r = E @ u - f
-    if abs(r[-1]) < 1e-12:
+    # the rows in the least-distance variables z = kron(R_s, I)(x - x_ls): C kron(R_s, I)^-1
+    G = np.einsum("ba,cbl->cal", Rs_inv, C.reshape(len(C), -1, nl)).reshape(len(C), -1)
+    out = _ldp(lambda idx: G[idx], lambda z: G @ z, np.linalg.norm(G, axis=1), h,
+               np.zeros(0, dtype=np.int64))
+    return None if out is None else x_ls + _solve_kron(Rs_inv, out[0], nl)
+
+
+def _lsi_rows(A_small, y, V, W, d, x_ref, ridge: float = 1e-6, start=None, group=None):
+    """:func:`_lsi` with the rows given as Kronecker products, ``C_c = V_c (x) W_c``
+    (``V`` (C, k) the polynomial basis, ``W`` (C, nl) the internal-force direction), never
+    formed for all rows. ``start``: row indices to begin the working set with (the last
+    step's active rows). Returns ``(x, used)``, ``used`` the indices of the rows active at
+    the solution (empty when the fit meets all rows), or None when infeasible."""
+    Rs_inv, x_ls = _fit(A_small, y, x_ref, ridge)
+    k, nl = Rs_inv.shape[0], W.shape[1]
+    h = d - np.einsum("ca,ab,cb->c", V, x_ls.reshape(k, nl), W)
+    if not len(h) or h.max() <= 0.0:
+        return x_ls, np.zeros(0, dtype=np.int64)
+    Vz = V @ Rs_inv                                   # G_c = (V_c R_s^-1) (x) W_c
+
+    def rows(idx):
+        return (Vz[idx][:, :, None] * W[idx][:, None, :]).reshape(len(idx), k * nl)
+
+    def times(z):
+        return np.einsum("ca,ab,cb->c", Vz, z.reshape(k, nl), W)
+
+    norms = np.linalg.norm(Vz, axis=1) * np.linalg.norm(W, axis=1)
+    out = _ldp(rows, times, norms, h, np.zeros(0, dtype=np.int64) if start is None else start,
+               group)
+    if out is None:
         return None
-    z = -r[:nx] / r[-1]
-    return x_ls + solve_triangular(Rr, z)
+    z, used = out
+    return x_ls + _solve_kron(Rs_inv, z, nl), used
+
+
+def _fit(A_small, y, x_ref, ridge):
+    """``R_s^-1`` of the QR of ``[A_small; rho I]`` and the unconstrained regularised fit
+    ``x_ls`` of :func:`_lsi` (the QR of ``[A; rho I]`` is ``kron`` of the small one's)."""
+    from scipy.linalg import solve_triangular
+
+    k = A_small.shape[1]
+    nl = x_ref.size // k
+    rho = ridge * max(float(np.linalg.norm(A_small, 2)), 1e-300)
+    Qs, Rs = np.linalg.qr(np.vstack([A_small, rho * np.eye(k)]))
+    rhs = Qs.T @ np.vstack([y.reshape(-1, nl), rho * x_ref.reshape(k, nl)])
+    Rs_inv = solve_triangular(Rs, np.eye(k))
+    return Rs_inv, (Rs_inv @ rhs).ravel()
+
+
+def _solve_kron(Rs_inv, z, nl):
+    """``kron(R_s, I)^-1 z``."""
+    return (Rs_inv @ z.reshape(-1, nl)).ravel()
+
+
+def _ldp(rows, times, norms, h, start, group=None):
+    """The least distance problem ``min ||z|| s.t. G z >= h``, exactly, by NNLS on a working
+    set of rows: ``rows(idx)`` gives ``G[idx]``, ``times(z)`` all of ``G z``, ``norms`` (C,)
+    the rows' norms.
+
+    The NNLS (Lawson & Hanson: ``[G_S^T; h_S^T] u ~ e``) solves the rows in the working set
+    ``S``; the solution of that relaxation is the solution of the whole problem when it
+    meets every other row (to :data:`LDP_TOL_M`), else the rows it breaks join ``S`` (the
+    farthest first, at most :func:`chunk <_ldp>` of them) and it is solved again. ``S`` only
+    grows, so this ends, and a relaxation that is infeasible proves the whole problem
+    infeasible. ``S`` starts with ``start`` and the rows broken at ``z = 0``. Returns
+    ``(z, used)`` with ``used`` the rows active at the solution, or None when infeasible.
+    ``group`` (C,): rows that are nearly parallel share a group (a pair's rows).
+    """
+    from scipy.optimize import nnls
+
+    nz = rows(np.zeros(1, dtype=np.int64)).shape[1]
+    chunk = max(256, 2 * nz)
+    inside = np.zeros(len(h), bool)
+    inside[start] = True
+    broken_by = h.copy()                               # h - G z at z = 0
+    f = np.zeros(nz + 1)
+    f[-1] = 1.0
+    while True:
+        cand = np.flatnonzero((broken_by > LDP_TOL_M) & ~inside)
+        # the farthest from their half-space first, one per group (a pair's rows at
+        # neighbouring samples are nearly parallel: its farthest row moves the others too)
+        cand = cand[np.argsort(-broken_by[cand] / np.maximum(norms[cand], 1e-300))]
+        if group is not None:
+            cand = cand[np.sort(np.unique(group[cand], return_index=True)[1])]
+        cand = cand[:chunk]
+        inside[cand] = True
+        S = np.flatnonzero(inside)
+        E = np.vstack([rows(S).T, h[S][None, :]])
+        u, _ = nnls(E, f, maxiter=50 * E.shape[1])
+        r = E @ u - f
+        if abs(r[-1]) < 1e-12:
+            return None
+        z = -r[:nz] / r[-1]
+        broken_by = h - times(z)
+        if not ((broken_by > LDP_TOL_M) & ~inside).any():
+            return z, S[u > 0]
 
 
 def settle_pieces(t: np.ndarray, ref: np.ndarray, last, yaw: np.ndarray, shape: str, n: int,
