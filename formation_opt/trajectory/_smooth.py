@@ -16,6 +16,7 @@ segments whose formations kink (:mod:`._kinks`).
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 from scipy.interpolate import make_interp_spline
 
 from ..model import System
@@ -159,11 +160,12 @@ def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
         Tn = np.linalg.norm(F, axis=-1)
         return p + l[None, :, None] * F / np.maximum(Tn, 1e-12)[..., None], F, Tn
 
+    pi, pj = np.array([i for i, _ in pairs], int), np.array([j for _, j in pairs], int)
+
     def margins(q):
         if not pairs:
             return np.zeros(1)
-        return np.concatenate([np.linalg.norm(q[:, i] - q[:, j], axis=-1) - ds[i, j]
-                               for i, j in pairs])
+        return (np.linalg.norm(q[:, pi] - q[:, pj], axis=-1) - ds[pi, pj][None, :]).ravel()
 
     def accel(q):                       # largest drone acceleration in tau units
         return float(np.abs(np.diff(q, 2, axis=0)).max()) / (fine[1] - fine[0]) ** 2
@@ -244,8 +246,6 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
     ii = np.array([i for i, _ in pairs])
     jj = np.array([j for _, j in pairs])
     dsp = ds[ii, jj]
-    # R_k N_i: the world-frame force of drone i per unit internal force, (K, n, 3, nl)
-    RN = np.einsum("kab,ibl->kial", R, Nb.reshape(n, 3, nl))
     # start from the regularised fit (the candidates' minimum-norm lstsq keeps singular values
     # down to round-off: on a rank-deficient fit its coefficients can be huge)
     x = _lsi(A, y, np.zeros((0, c.size)), np.zeros(0), np.zeros_like(c))
@@ -261,12 +261,20 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
         near = np.argwhere(g < NEAR_M)
         k, pr = near[:, 0], near[:, 1]
         e = dq[k, pr] / dist[k, pr][:, None]                        # (C, 3)
-        w = np.zeros((len(k), nl))
+        # d dist / d lambda = sum over the pair of +-(l_i / T_i) e^T (I - u_i u_i^T) R_k N_i:
+        # a sparse (C, 3n) row of body-frame force directions times N_b
+        data, cols = [], []
         for sign, drone in ((1.0, ii[pr]), (-1.0, jj[pr])):
             ue = F[k, drone] / Tn[k, drone][:, None]
             proj = e - ue * (ue * e).sum(axis=1, keepdims=True)     # (I - u u^T) e
-            w += sign * (l[drone] / Tn[k, drone])[:, None] * np.einsum(
-                "ca,cal->cl", proj, RN[k, drone])
+            body = np.einsum("cba,cb->ca", R[k], proj)               # R_k^T (I - u u^T) e
+            data.append(sign * (l[drone] / Tn[k, drone])[:, None] * body)
+            cols.append(3 * drone[:, None] + np.arange(3)[None, :])
+        rows_c = np.repeat(np.arange(len(k)), 3)
+        w = sparse.csr_array((np.concatenate([d.ravel() for d in data]),
+                              (np.concatenate([rows_c, rows_c]),
+                               np.concatenate([c.ravel() for c in cols]))),
+                             shape=(len(k), 3 * n)) @ Nb               # (C, nl)
         V = Vf[k]                                                    # row = V (x) w
         size = np.abs(V).max(axis=1) * np.abs(w).max(axis=1)        # max |row|
         movable = size > 1e-9 * size.max() if len(size) else size > 0   # waypoints are fixed
@@ -275,7 +283,7 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
             return x
         # linearised: g + J dx >= -ACCEPT_M / 2 (a sample that is short by less needs no move:
         # next to a waypoint, where J is tiny, it would need a large one)
-        Jx = np.einsum("ca,ab,cb->c", V, x.reshape(V.shape[1], nl), w)
+        Jx = ((V @ x.reshape(V.shape[1], nl)) * w).sum(axis=1)
         out = _lsi_rows(A, y, V, w, Jx - gk - 0.5 * ACCEPT_M, np.zeros_like(x),
                         start=np.flatnonzero(np.isin(key, active)), group=key % len(pairs))
         if out is None:
@@ -322,7 +330,7 @@ def _lsi_rows(A_small, y, V, W, d, x_ref, ridge: float = 1e-6, start=None, group
     the solution (empty when the fit meets all rows), or None when infeasible."""
     Rs_inv, x_ls = _fit(A_small, y, x_ref, ridge)
     k, nl = Rs_inv.shape[0], W.shape[1]
-    h = d - np.einsum("ca,ab,cb->c", V, x_ls.reshape(k, nl), W)
+    h = d - ((V @ x_ls.reshape(k, nl)) * W).sum(axis=1)
     if not len(h) or h.max() <= 0.0:
         return x_ls, np.zeros(0, dtype=np.int64)
     Vz = V @ Rs_inv                                   # G_c = (V_c R_s^-1) (x) W_c
@@ -331,7 +339,7 @@ def _lsi_rows(A_small, y, V, W, d, x_ref, ridge: float = 1e-6, start=None, group
         return (Vz[idx][:, :, None] * W[idx][:, None, :]).reshape(len(idx), k * nl)
 
     def times(z):
-        return np.einsum("ca,ab,cb->c", Vz, z.reshape(k, nl), W)
+        return ((Vz @ z.reshape(k, nl)) * W).sum(axis=1)
 
     norms = np.linalg.norm(Vz, axis=1) * np.linalg.norm(W, axis=1)
     out = _ldp(rows, times, norms, h, np.zeros(0, dtype=np.int64) if start is None else start,
