@@ -211,3 +211,50 @@ def test_with_formations_judges_the_audit_of_a_replaced_waypoint_again():
     assert a["replaced"] and not a["matches"] and a["mission_cost_w"] == best * 1.01
     assert a["excess_rel"] == pytest.approx(0.01, rel=1e-9)
     assert fo.with_formations(mission, [f]).audit[0] is mission.audit[0]   # unchanged: kept
+
+
+def test_the_working_set_step_solves_every_row_without_giving_them_all_to_nnls(monkeypatch):
+    """The smoothing's linearised step (``_lsi_rows``) hands NNLS only a working set of its
+    distance rows (Kronecker rows ``V_c (x) W_c``: a polynomial basis at ``s_c`` times a pair's
+    direction, nearly parallel between neighbouring samples of one pair). Against cvxpy
+    (Clarabel) on the whole problem written out densely: same objective, every row met, and
+    NNLS saw fewer rows than the problem has."""
+    cp = pytest.importorskip("cvxpy")
+    import scipy.optimize
+
+    from formation_opt.trajectory._smooth import _lsi_rows
+
+    rng = np.random.default_rng(5)
+    k, nl, n_pairs, n_s = 3, 4, 40, 60
+    s = np.linspace(0.02, 0.98, n_s)
+    basis = np.polynomial.legendre.legvander(2 * s - 1, k - 1) * (s * (1 - s))[:, None]
+    pair_dir = rng.normal(size=(n_pairs, nl))
+    V = np.repeat(basis, n_pairs, axis=0)                          # row = (sample, pair)
+    W = np.tile(pair_dir, (n_s, 1)) + 0.05 * rng.normal(size=(n_s * n_pairs, nl))
+    C = (V[:, :, None] * W[:, None, :]).reshape(len(V), k * nl)     # dense, for cvxpy only
+    A_small = rng.normal(size=(6, k))
+    y = rng.normal(size=6 * nl)
+    A = np.kron(A_small, np.eye(nl))
+    x_free = np.linalg.lstsq(A, y, rcond=None)[0]
+    d = C @ (x_free + 0.5 * rng.normal(size=k * nl)) - rng.uniform(0.0, 0.05, len(C))
+    assert (C @ x_free < d).sum() > 300                # the free fit breaks many rows
+
+    seen = []
+    nnls = scipy.optimize.nnls
+    monkeypatch.setattr(scipy.optimize, "nnls",
+                        lambda E, f, **kw: (seen.append(E.shape[1]), nnls(E, f, **kw))[1])
+    ridge = 1e-3
+    x, used = _lsi_rows(A_small, y, V, W, d, np.zeros(k * nl), ridge=ridge,
+                        group=np.tile(np.arange(n_pairs), n_s))
+    assert seen and max(seen) < len(C) / 2            # rows were left out of every NNLS
+    assert (C @ x - d).min() > -1e-8                   # ... and still all met
+    assert len(used) <= k * nl and (C[used] @ x - d[used]).max() < 1e-8   # active rows
+    rho = ridge * np.linalg.norm(A_small, 2)
+    z = cp.Variable(k * nl)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(A @ z - y) + rho ** 2 * cp.sum_squares(z)),
+                      [C @ z >= d])
+    prob.solve(solver=cp.CLARABEL)
+    assert prob.status == "optimal"
+    obj = float(np.sum((A @ x - y) ** 2) + rho ** 2 * np.sum(x ** 2))
+    assert obj == pytest.approx(prob.value, rel=1e-6, abs=1e-8)
+    assert np.abs(x - z.value).max() < 1e-4 * (1 + np.abs(x).max())
