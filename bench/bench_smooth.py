@@ -247,8 +247,10 @@ def main() -> None:
                     print(f"  segment {seg} {lab:>14}: no smooth path")
             if all(v["found"] for v in m.values()):
                 pb, pt = (m[lab]["mean_power_w"] for lab in trees)
-                print(f"  segment {seg} power difference new - base: {pt - pb:+.2e} W "
-                      f"({100 * (pt - pb) / pb:+.5f} %)")
+                dq = float(np.abs(np.subtract(*(last[(n, lab)][seg]["q"] for lab in trees))).max())
+                m["max_position_difference_m"] = dq
+                print(f"  segment {seg} new - base: power {pt - pb:+.2e} W "
+                      f"({100 * (pt - pb) / pb:+.5f} %), drone positions up to {dq:.1e} m")
         report["cases"][n] = case
     if args.end_to_end:
         for n in args.cases:

@@ -5,7 +5,9 @@ to bind along the way, and a spline through the continuation formations cuts ins
 distance by more than the dense check's 5 mm. The references then follow a smooth balanced
 path instead. Everything below is checked from the written files with the test's own numpy:
 pair distances, cable lengths, a static balance with non-negative tensions (scipy NNLS on the
-cable directions) and the hover power against fresh solves at the same poses.
+cable directions) and the hover power against fresh solves at the same poses. The smoothing's
+linearised step, which gives NNLS only a working set of its distance rows, is checked against
+cvxpy on the whole problem.
 """
 
 from __future__ import annotations

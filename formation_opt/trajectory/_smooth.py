@@ -317,7 +317,7 @@ def _lsi(A_small: np.ndarray, y: np.ndarray, C: np.ndarray, d: np.ndarray, x_ref
         return x_ls
     # the rows in the least-distance variables z = kron(R_s, I)(x - x_ls): C kron(R_s, I)^-1
     G = np.einsum("ba,cbl->cal", Rs_inv, C.reshape(len(C), -1, nl)).reshape(len(C), -1)
-    out = _ldp(lambda idx: G[idx], lambda z: G @ z, np.linalg.norm(G, axis=1), h,
+    out = _ldp(lambda idx: G[idx], lambda z: G @ z, np.linalg.norm(G, axis=1), h, G.shape[1],
                np.zeros(0, dtype=np.int64))
     return None if out is None else x_ls + _solve_kron(Rs_inv, out[0], nl)
 
@@ -342,8 +342,8 @@ def _lsi_rows(A_small, y, V, W, d, x_ref, ridge: float = 1e-6, start=None, group
         return ((Vz @ z.reshape(k, nl)) * W).sum(axis=1)
 
     norms = np.linalg.norm(Vz, axis=1) * np.linalg.norm(W, axis=1)
-    out = _ldp(rows, times, norms, h, np.zeros(0, dtype=np.int64) if start is None else start,
-               group)
+    out = _ldp(rows, times, norms, h, k * nl,
+               np.zeros(0, dtype=np.int64) if start is None else start, group)
     if out is None:
         return None
     z, used = out
@@ -369,15 +369,15 @@ def _solve_kron(Rs_inv, z, nl):
     return (Rs_inv @ z.reshape(-1, nl)).ravel()
 
 
-def _ldp(rows, times, norms, h, start, group=None):
+def _ldp(rows, times, norms, h, nz, start, group=None):
     """The least distance problem ``min ||z|| s.t. G z >= h``, exactly, by NNLS on a working
-    set of rows: ``rows(idx)`` gives ``G[idx]``, ``times(z)`` all of ``G z``, ``norms`` (C,)
-    the rows' norms.
+    set of rows: ``rows(idx)`` gives ``G[idx]`` (len(idx), nz), ``times(z)`` all of ``G z``,
+    ``norms`` (C,) the rows' norms.
 
     The NNLS (Lawson & Hanson: ``[G_S^T; h_S^T] u ~ e``) solves the rows in the working set
     ``S``; the solution of that relaxation is the solution of the whole problem when it
     meets every other row (to :data:`LDP_TOL_M`), else the rows it breaks join ``S`` (the
-    farthest first, at most :func:`chunk <_ldp>` of them) and it is solved again. ``S`` only
+    farthest first, at most ``max(256, 2 nz)`` of them) and it is solved again. ``S`` only
     grows, so this ends, and a relaxation that is infeasible proves the whole problem
     infeasible. ``S`` starts with ``start`` and the rows broken at ``z = 0``. Returns
     ``(z, used)`` with ``used`` the rows active at the solution, or None when infeasible.
@@ -385,7 +385,6 @@ def _ldp(rows, times, norms, h, start, group=None):
     """
     from scipy.optimize import nnls
 
-    nz = rows(np.zeros(1, dtype=np.int64)).shape[1]
     chunk = max(256, 2 * nz)
     inside = np.zeros(len(h), bool)
     inside[start] = True
