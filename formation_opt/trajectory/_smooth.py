@@ -15,6 +15,8 @@ segments whose formations kink (:mod:`._kinks`).
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy import sparse
 from scipy.interpolate import make_interp_spline
@@ -297,6 +299,7 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
 
 
 LDP_TOL_M = 1e-10       # m; a row outside the working set broken by more than this joins it
+LDP_DROP_ROUNDS = 50    # working-set rounds that drop the inactive rows
 
 
 def _lsi(A_small: np.ndarray, y: np.ndarray, C: np.ndarray, d: np.ndarray, x_ref: np.ndarray,
@@ -376,12 +379,16 @@ def _ldp(rows, times, norms, h, nz, start, group=None):
 
     The NNLS (Lawson & Hanson: ``[G_S^T; h_S^T] u ~ e``) solves the rows in the working set
     ``S``; the solution of that relaxation is the solution of the whole problem when it
-    meets every other row (to :data:`LDP_TOL_M`), else the rows it breaks join ``S`` (the
-    farthest first, at most ``max(256, 2 nz)`` of them) and it is solved again. ``S`` only
-    grows, so this ends, and a relaxation that is infeasible proves the whole problem
-    infeasible. ``S`` starts with ``start`` and the rows broken at ``z = 0``. Returns
-    ``(z, used)`` with ``used`` the rows active at the solution, or None when infeasible.
-    ``group`` (C,): rows that are nearly parallel share a group (a pair's rows).
+    meets every other row (to :data:`LDP_TOL_M`), and a relaxation that is infeasible proves
+    the whole problem infeasible. Otherwise the rows inactive at ``z`` leave ``S`` (``z``
+    still solves what is left), rows that ``z`` breaks join it (the farthest first, at most
+    ``max(256, 2 nz)``; with ``group``, only those farther than their neighbours in the
+    group) and it is solved again. ``z`` breaks the new set, so each relaxation's ``||z||``
+    is strictly larger than the last: no set comes back and this ends (after
+    :data:`LDP_DROP_ROUNDS` rounds rows only join, which ends too). ``S`` starts with
+    ``start`` and the rows broken at ``z = 0``. Returns ``(z, used)`` with ``used`` the rows
+    active at the solution, or None when infeasible.
+    ``group`` (C,): a pair's rows share a group, in the order of their samples.
     """
     from scipy.optimize import nnls
 
@@ -391,14 +398,24 @@ def _ldp(rows, times, norms, h, nz, start, group=None):
     broken_by = h.copy()                               # h - G z at z = 0
     f = np.zeros(nz + 1)
     f[-1] = 1.0
-    while True:
-        cand = np.flatnonzero((broken_by > LDP_TOL_M) & ~inside)
-        # the farthest from their half-space first, one per group (a pair's rows at
-        # neighbouring samples are nearly parallel: its farthest row moves the others too)
-        cand = cand[np.argsort(-broken_by[cand] / np.maximum(norms[cand], 1e-300))]
+    if group is not None:                              # the rows group by group, in order
+        along = np.lexsort((np.arange(len(h)), group))
+        first = np.r_[True, group[along][1:] != group[along][:-1]]
+        last = np.r_[first[1:], True]
+    for round_ in itertools.count():
+        out = (broken_by > LDP_TOL_M) & ~inside
+        far = broken_by / np.maximum(norms, 1e-300)  # distance to the row's half-space
         if group is not None:
-            cand = cand[np.sort(np.unique(group[cand], return_index=True)[1])]
-        cand = cand[:chunk]
+            # a group's rows at neighbouring samples are nearly parallel: only the local
+            # maxima of the distance along the group (one per bump) join
+            v = far[along]
+            peak = np.zeros(len(h), bool)
+            peak[along] = ((first | (v >= np.r_[-np.inf, v[:-1]]))
+                           & (last | (v > np.r_[v[1:], -np.inf])))
+            if (out & peak).any():
+                out &= peak
+        cand = np.flatnonzero(out)
+        cand = cand[np.argsort(-far[cand])][:chunk]   # the farthest first
         inside[cand] = True
         S = np.flatnonzero(inside)
         E = np.vstack([rows(S).T, h[S][None, :]])
@@ -410,6 +427,8 @@ def _ldp(rows, times, norms, h, nz, start, group=None):
         broken_by = h - times(z)
         if not ((broken_by > LDP_TOL_M) & ~inside).any():
             return z, S[u > 0]
+        if round_ < LDP_DROP_ROUNDS:                   # (then S only grows: round-off
+            inside[S[u <= 0]] = False                  # cannot make it cycle)
 
 
 def settle_pieces(t: np.ndarray, ref: np.ndarray, last, yaw: np.ndarray, shape: str, n: int,
