@@ -21,6 +21,7 @@ and is smoothed too.
    check: status, min distance, cable error, fit error, peak reference acceleration).
 
     python bench/bench_smooth.py --base 92a06a4 [--cases 20 50] [--repeat 3] [--end-to-end]
+    python bench/bench_smooth.py --base 92a06a4 --cases 20 --degrees 9   # larger fits
 
 Writes ``bench/out/bench_smooth.json``.
 """
@@ -70,7 +71,10 @@ WORKER = r"""
 import os, pickle, sys, time
 import numpy as np
 sys.path.insert(0, os.getcwd())
+import formation_opt.trajectory._smooth as S
 from formation_opt.trajectory._smooth import DENSE_PER_SEGMENT, smooth_static_path
+if os.environ.get("BENCH_SMOOTH_DEGREES"):     # force the candidate degrees (both trees)
+    S.SMOOTH_DEGREES = tuple(int(d) for d in os.environ["BENCH_SMOOTH_DEGREES"].split(","))
 with open(sys.argv[1], "rb") as fh:
     rec = pickle.load(fh)
 fine = np.linspace(0.0, 1.0, DENSE_PER_SEGMENT + 1)
@@ -149,10 +153,11 @@ def _record(n: int) -> Path:
     return pk
 
 
-def _run(src: Path, pk: Path, dump: Path) -> dict:
+def _run(src: Path, pk: Path, dump: Path, degrees: list[int] | None) -> dict:
     script = OUT / "_smooth_worker.py"
     script.write_text(WORKER)
-    subprocess.run([sys.executable, str(script), str(pk), str(dump)], cwd=src, env=ENV,
+    env = {**ENV, "BENCH_SMOOTH_DEGREES": ",".join(map(str, degrees))} if degrees else ENV
+    subprocess.run([sys.executable, str(script), str(pk), str(dump)], cwd=src, env=env,
                    check=True)
     with open(dump, "rb") as fh:
         return pickle.load(fh)
@@ -208,6 +213,8 @@ def main() -> None:
     ap.add_argument("--cases", type=int, nargs="+", default=[20, 50], help="team sizes")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--end-to-end", action="store_true", help="also cli.py solve with both trees")
+    ap.add_argument("--degrees", type=int, nargs="+", default=None,
+                    help="force the internal forces' candidate degrees (default: the code's)")
     args = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
     sha, base = _extract(args.base)
@@ -224,11 +231,11 @@ def main() -> None:
         for n in args.cases:
             order = list(trees) if rep % 2 == 0 else list(trees)[::-1]
             for lab in order:
-                res = _run(trees[lab], inputs[n], OUT / "smooth-result.pkl")
+                res = _run(trees[lab], inputs[n], OUT / "smooth-result.pkl", args.degrees)
                 cpu[n][lab].append(sum(r["cpu_s"] for r in res.values()))
                 last[(n, lab)] = res
                 print(f"  ring {n:3d} {lab:>14}: {cpu[n][lab][-1]:7.2f} s CPU", flush=True)
-    report = {"base": sha, "load": os.getloadavg(), "cases": {}}
+    report = {"base": sha, "load": os.getloadavg(), "degrees": args.degrees, "cases": {}}
     for n in args.cases:
         b, t = (np.median(cpu[n][lab]) for lab in trees)
         case = {"cpu_s": cpu[n], "median_ratio_base_over_new": float(b / t), "segments": {}}
@@ -263,8 +270,10 @@ def main() -> None:
                       f"min distance {e['min_distance_m']:.6f} m, cable error "
                       f"{e['max_cable_error_m']:.2e} m, fit error {e['max_fit_error_m']:.2e} m, "
                       f"peak accel {e['max_accel_mps2']:.3f} m/s^2")
-    (OUT / "bench_smooth.json").write_text(json.dumps(report, indent=1, default=float))
-    print(f"\nwrote {OUT / 'bench_smooth.json'}")
+    name = "bench_smooth.json" if not args.degrees else \
+        f"bench_smooth_deg{'-'.join(map(str, args.degrees))}.json"
+    (OUT / name).write_text(json.dumps(report, indent=1, default=float))
+    print(f"\nwrote {OUT / name}")
 
 
 if __name__ == "__main__":
