@@ -23,7 +23,8 @@ def test_liftoff_cables_taut_one_after_another_then_the_payload_leaves(crazyflie
 
     s, (f0, _) = crazyflie
     w = s.waypoints[0]
-    plan = plan_liftoff(s, f0.positions_m, f0.references_m, w.position_m, w.rotation)
+    plan = plan_liftoff(s, f0.positions_m, f0.references_m, w.position_m, w.rotation,
+                        tensions_n=f0.tensions_n)
     # planned geometry: on the floor the drones' cables are slack; at the end the formation
     p_g = fo.attachment_points(s, plan.ground_payload_m, fo.quat_to_matrix(plan.ground_quat))
     assert np.all(np.linalg.norm(plan.start_drones_m - p_g, axis=1) < s.cable_lengths_m - 0.02)
@@ -46,7 +47,8 @@ def test_setdown_reaches_the_floor_then_the_cables_slacken(crazyflie):
 
     s, (_, fl) = crazyflie
     w = s.waypoints[-1]
-    plan = plan_setdown(s, fl.positions_m, fl.references_m, w.position_m, w.rotation)
+    plan = plan_setdown(s, fl.positions_m, fl.references_m, w.position_m, w.rotation,
+                        tensions_n=fl.tensions_n)
     rep = validate(s, plan, fl)
     assert rep.success, rep.message
     assert rep.liftoff_s < min(rep.taut_s)                   # on the floor before any slackens

@@ -21,6 +21,8 @@ from ..model import System, attachment_points, rpy_to_matrix, stiffness_matrix
 _S = np.array([0, 0, 0, 0, 35, -84, 70, -20], float)
 DELAY_EPS_S = 1e-4     # delays below this do not bound the grid step (as in the inversion)
 SETTLE_WARN_M = 0.005  # largest reference change blended out at the end
+SETTLE_INTEGRAL_M = 5e-4  # model integral: rest until the references are this close to the end
+SETTLE_MAX_S = 60.0    # ... for at most this long
 
 
 def _law(tau: np.ndarray):
@@ -62,6 +64,10 @@ class LiftPlan:
         Per drone, the start and end of its tightening (set-down: slackening) move.
     inverted : bool
         The references come from the controller law inverted along ``drones_m``.
+    sideways_n : float
+        Largest horizontal resultant of the planned cable forces while the payload is in the
+        air (zero for a level formation; a tilted one's cables, turned level with the payload
+        on the floor, do not balance its weight on the way).
     """
 
     t_s: np.ndarray
@@ -78,6 +84,7 @@ class LiftPlan:
     forces_n: np.ndarray | None = None
     turn_s: np.ndarray | None = None
     inverted: bool = False
+    sideways_n: float = 0.0
 
 
 def _ground_pose(system: System, payload_m, rotation, ground_z_m: float, contact_m: float):
@@ -98,20 +105,22 @@ def _grid_step(system: System, rate_hz: float) -> float:
     return float(min(1.0 / rate_hz, d.min())) if d.size else 1.0 / rate_hz
 
 
-def _fly(system: System, t, q, qd, qdd, f, invert: bool):
+def _fly(system: System, t, q, qd, qdd, f, invert: bool, ki_per_s: float = 1.0):
     """References ``(position, velocity, acceleration)`` that fly the motion ``q`` with forces ``f``.
 
-    ``invert``: the controller law inverted along the motion (the drone follows ``q``);
-    otherwise the static eq. 8.2 offsets of ``f`` only (the reference follows ``q``, the drone
-    lags it while it moves).
+    ``invert``: the controller law inverted along the motion (the drone follows ``q``;
+    ``model: integral`` with its integrators, :func:`._integral.integral_errors`); otherwise
+    the static eq. 8.2 offsets of ``f`` only (the reference follows ``q``, the drone lags it
+    while it moves; zero for ``model: integral``).
     """
     from ..trajectory import reference_errors
+    from ._integral import integral_errors
 
     N, n = q.shape[:2]
+    ff = system.controller.feedforward or "none"
     if system.controller.model == "integral":
-        E = np.zeros_like(q)
+        E = integral_errors(system, t, qd, qdd, f, ff, ki_per_s) if invert else np.zeros_like(q)
     elif invert:
-        ff = system.controller.feedforward or "none"
         E = reference_errors(system, t, qd, qdd, f, ff)
     else:
         L = stiffness_matrix(system.controller)
@@ -122,11 +131,26 @@ def _fly(system: System, t, q, qd, qdd, f, invert: bool):
     return q + E, qd + Ed, qdd + Edd
 
 
+def _rest(t, h, settle_s, pos, vel, acc, force):
+    """The motion with a rest of ``settle_s`` appended (positions and forces held)."""
+    k_tail = int(round(settle_s / h))
+    if not k_tail:
+        return t, pos, vel, acc, force
+
+    def rest(a, zero=False):
+        return np.concatenate([a, np.repeat(np.zeros_like(a[-1:]) if zero else a[-1:], k_tail,
+                                            axis=0)])
+
+    return (np.concatenate([t, t[-1] + h * np.arange(1, k_tail + 1)]), rest(pos),
+            rest(vel, True), rest(acc, True), rest(force))
+
+
 def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
                  ground_z_m: float = 0.0, contact_m: float = 0.01, slack_m: float = 0.03,
                  rise_s: float = 3.0, tighten_s: float = 1.5, lift_s: float = 4.0,
                  pretension_s: float = 3.0, settle_s: float = 2.0, rate_hz: float = 100.0,
-                 invert: bool = True, _reverse: bool = False) -> LiftPlan:
+                 invert: bool = True, tensions_n=None, ki_per_s: float = 1.0,
+                 _reverse: bool = False) -> LiftPlan:
     """Lift-off references ending at the first formation.
 
     Parameters
@@ -143,7 +167,9 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     rise_s, tighten_s, lift_s : float
         Durations of the rise, of each drone's tightening, and of the lift.
     pretension_s : float
-        ``pd`` controllers: time to pre-tension the cables on the floor before the lift.
+        Time to pre-tension the cables on the floor before the lift (the drones stay put
+        while the cable forces grow to the formation's; an ``integral`` loop's integrators
+        take up the load here).
     settle_s : float
         Rest at the end, while the references settle to the end's eq. 8.2 offsets (what is
         left after it, at most :data:`SETTLE_WARN_M`, is blended out over it).
@@ -152,6 +178,11 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     invert : bool
         Invert the controller law along the planned motion (default). False: the references
         are the planned motion plus the static eq. 8.2 offsets (the drones lag them).
+    tensions_n : array_like, shape (n,), optional
+        The formation's cable tensions. ``model: integral`` (whose references do not hold
+        the forces): required with ``invert``; ``pd``: the forces come from eq. 8.2.
+    ki_per_s : float
+        ``model: integral``: the integral gain ratio ``K_I = ki K_p`` (the simulator's).
 
     Returns
     -------
@@ -182,9 +213,18 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     z_just = p_g[:, 2] + np.sqrt(np.maximum((L - slack_m) ** 2 - horiz ** 2, 0.0))
     below = q_taut.copy()
     below[:, 2] = np.minimum(z_just, q_taut[:, 2] - 1e-3)
-    # the formation's cable forces on the payload, from eq. 8.2 (integral: not needed)
+    # the formation's cable forces on the payload: eq. 8.2, or (integral) the tensions along
+    # the cables
     if system.controller.model == "integral":
-        f_wp = np.zeros((n, 3))
+        if tensions_n is None:
+            if invert:
+                raise InputError("model 'integral': the lift-off needs the formation's cable "
+                                 "tensions (tensions_n) to invert the controller law",
+                                 key="liftoff")
+            f_wp = np.zeros((n, 3))
+        else:
+            T = np.asarray(tensions_n, float).reshape(n)
+            f_wp = c * (T / np.linalg.norm(c, axis=1))[:, None]
     else:
         f_wp = (stiffness_matrix(system.controller) @ (ref_wp - q_wp).ravel()).reshape(n, 3)
     f_g = f_wp @ Rrel.T
@@ -192,10 +232,12 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     t_tight0 = rise_s
     taut_at = t_tight0 + tighten_s * (np.arange(n) + 1)
     t_pre0 = t_tight0 + tighten_s * n
-    # pd loop: pre-tension on the floor first, the drones staying put while the cable forces
-    # grow to the formation's (balanced horizontal pulls: no sliding on the floor; the
-    # vertical ones take the weight off the floor). An integral loop needs no pause.
-    pre = pretension_s if system.controller.model == "pd" else 0.0
+    # pre-tension on the floor first, the drones staying put while the cable forces grow to
+    # the formation's (balanced horizontal pulls: no sliding on the floor; the vertical ones
+    # take the weight off the floor; an integral loop's integrators charge). Without it the
+    # drones would rise before their cables carry the payload. Integral loop flown without
+    # inversion (references = motion): no pause, the integrators take the load during the lift.
+    pre = 0.0 if system.controller.model == "integral" and not invert else pretension_s
     t_lift0 = t_pre0 + pre
     total = t_lift0 + lift_s
     h = _grid_step(system, rate_hz)
@@ -224,6 +266,9 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     grow = s_pre if pre > 0 else s_lift
     force = grow[:, None, None] * (f_g + s_lift[:, None, None] * (f_wp - f_g))
     force *= (1.0 + a_z / system.gravity)[:, None, None]
+    airborne = t > t_lift0
+    sideways = float(np.linalg.norm(force[airborne].sum(axis=1)[:, :2], axis=1).max()) \
+        if airborne.any() else 0.0
     kind = "liftoff"
     turn = np.stack([taut_at - tighten_s, taut_at], axis=1)
     lift = (t_lift0, total)
@@ -234,18 +279,29 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         lift = (0.0, total - t_lift0)
         kind = "setdown"
     # rest at the end while the references settle (the inversion's delayed terms and
-    # filters converge to eq. 8.2 geometrically, not at once)
-    k_tail = int(round(settle_s / h))
-    if k_tail:
-        t = np.concatenate([t, t[-1] + h * np.arange(1, k_tail + 1)])
-        rest = lambda a, zero=False: np.concatenate(  # noqa: E731
-            [a, np.repeat(np.zeros_like(a[-1:]) if zero else a[-1:], k_tail, axis=0)])
-        pos, vel, acc, force = rest(pos), rest(vel, True), rest(acc, True), rest(force)
-    rp, rv, ra = _fly(system, t, pos, vel, acc, force, invert)
-    if k_tail and system.controller.model == "pd":
-        # the exact end: the static offsets of the end's forces; blend out what is left
-        L = stiffness_matrix(system.controller)
-        E_end = np.linalg.solve(L, force[-1].ravel()).reshape(n, 3)
+    # filters converge to eq. 8.2 geometrically, not at once; an integral loop's references
+    # converge to the motion at its slowest rate: it rests until they are within
+    # SETTLE_INTEGRAL_M, at least settle_s)
+    integral = system.controller.model == "integral"
+    while True:
+        t_all, pos_all, vel_all, acc_all, f_all = _rest(t, h, settle_s, pos, vel, acc, force)
+        rp, rv, ra = _fly(system, t_all, pos_all, vel_all, acc_all, f_all, invert, ki_per_s)
+        if not (integral and invert and settle_s < SETTLE_MAX_S):
+            break
+        left = float(np.abs(rp[-1] - pos_all[-1]).max())
+        if left <= SETTLE_INTEGRAL_M:
+            break
+        from ._integral import decay_rate_per_s
+
+        rate = decay_rate_per_s(system, system.controller.feedforward or "none", ki_per_s)
+        settle_s = min(SETTLE_MAX_S, settle_s + h * np.ceil(
+            (np.log(left / SETTLE_INTEGRAL_M) / rate + 0.25) / h))
+    t, pos, force = t_all, pos_all, f_all
+    if int(round(settle_s / h)) and invert:
+        # the exact end: the static offsets of the end's forces (integral: none, the
+        # integrators carry them); blend out what is left
+        E_end = np.zeros((n, 3)) if integral else np.linalg.solve(
+            stiffness_matrix(system.controller), force[-1].ravel()).reshape(n, 3)
         miss = pos[-1] + E_end - rp[-1]
         if np.abs(miss).max() > SETTLE_WARN_M:
             raise InputError(f"the references do not settle within {settle_s:g} s (left "
@@ -257,7 +313,8 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         rv = rv + (ds / settle_s)[:, None, None] * miss
         ra = ra + (dds / settle_s ** 2)[:, None, None] * miss
     return LiftPlan(t, rp, rv, ra, pg, quat_g, pos[0].copy(), taut_at, lift, kind,
-                    drones_m=pos, forces_n=force, turn_s=turn, inverted=invert)
+                    drones_m=pos, forces_n=force, turn_s=turn, inverted=invert,
+                    sideways_n=sideways)
 
 
 def plan_setdown(system: System, drones_m, references_m, payload_m, rotation, **kw) -> LiftPlan:

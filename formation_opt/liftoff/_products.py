@@ -109,7 +109,13 @@ def _report_dict(rep) -> dict:
             "excess_impulse_n_s": rep.excess_impulse_n_s, "swing_m": rep.swing_m,
             "tilt_deg": rep.tilt_deg, "order_ok": rep.order_ok, "taut_s": rep.taut_s,
             "planned_taut_s": rep.planned_taut_s, "floor_s": rep.liftoff_s,
-            "final_error_m": rep.final_error_m, "late_s": rep.late_s}
+            "final_error_m": rep.final_error_m, "late_s": rep.late_s,
+            "min_distance_m": rep.min_distance_m, "safe_distance_m": rep.safe_distance_m,
+            "min_distance_pair": list(rep.min_distance_pair),
+            "min_distance_t_s": rep.min_distance_t_s,
+            "sim_min_distance_m": rep.sim_min_distance_m,
+            "sim_min_distance_pair": list(rep.sim_min_distance_pair),
+            "sim_min_distance_t_s": rep.sim_min_distance_t_s, "distance_ok": rep.distance_ok}
 
 
 def _frame_rows(t_s: np.ndarray, names, polys: list, phase: str):
@@ -200,7 +206,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
 
     done = {}
     for kind, planner, f, w, yaw in phases:
-        plan = planner(system, f.positions_m, f.references_m, w.position_m, w.rotation, **kw)
+        plan = planner(system, f.positions_m, f.references_m, w.position_m, w.rotation,
+                       tensions_n=f.tensions_n, **kw)
         polys = to_pieces(plan, yaw, opts.knot_s)
         flown = _sampled(plan, polys)
         fit = float(np.abs(flown.position_m - plan.position_m).max())
@@ -299,5 +306,8 @@ def report_line(info: dict) -> str:
                      f"{r['peak_tension_n']:.3g} N = {r['peak_ratio_of_max']:.2f} x the "
                      f"formation's largest, payload swing {1e3 * r['swing_m']:.1f} mm, tilt "
                      f"{r['tilt_deg']:.2f} deg, cables in turn: "
-                     f"{'yes' if r['order_ok'] else 'NO'}")
+                     f"{'yes' if r['order_ok'] else 'NO'}, closest drones "
+                     f"{' and '.join(r['min_distance_pair'])} {r['min_distance_m']:.3f} m "
+                     f"(safe {r['safe_distance_m']:g} m)"
+                     f"{'' if r['distance_ok'] else ' TOO CLOSE'}")
     return "\n".join(lines)

@@ -13,6 +13,38 @@ from ._plan import LiftPlan
 TAUT_N = 1e-3          # a cable carrying more than this is taut
 TAUT_GAP_M = 5e-4      # ... and so is one within this of its length
 OFF_GROUND_M = 1e-3    # the payload has left the floor when its contact is this high
+DISTANCE_TOL_M = 0.005  # accepted shortfall of a pair's safe distance (trajectory.distance_tol)
+CHUNK_ROWS = 100_000    # samples x pairs per chunk of the distance check
+
+
+def closest_pair(positions_m, t_s, safe_m):
+    """The pair of drones that comes closest to (or deepest inside) its safe distance.
+
+    Parameters
+    ----------
+    positions_m : ndarray, shape (N, n, 3)
+    t_s : ndarray, shape (N,)
+    safe_m : ndarray, shape (n, n)
+        Safe distance per pair.
+
+    Returns
+    -------
+    tuple
+        ``(distance_m, safe_m, i, j, t_s)`` at the sample where ``distance - safe`` is least.
+    """
+    X = np.asarray(positions_m, float)
+    N, n = X.shape[:2]
+    iu, ju = np.triu_indices(n, 1)
+    ds = np.asarray(safe_m, float)[iu, ju]
+    best = (np.inf, 0, 0)
+    step = max(1, CHUNK_ROWS // max(len(iu), 1))
+    for k0 in range(0, N, step):
+        d = np.linalg.norm(X[k0:k0 + step, iu] - X[k0:k0 + step, ju], axis=2) - ds
+        k, p = np.unravel_index(int(np.argmin(d)), d.shape)
+        if d[k, p] < best[0]:
+            best = (float(d[k, p]), k0 + k, p)
+    gap, k, p = best
+    return gap + float(ds[p]), float(ds[p]), int(iu[p]), int(ju[p]), float(t_s[k])
 
 
 @dataclass(eq=False)
@@ -59,6 +91,18 @@ class LiftReport:
         every cable went slack, none while the payload was in the air.
     late_s : float
         Set-down: longest a cable stayed taut past the end of its slackening move.
+    min_distance_m, safe_distance_m : float
+        Closest approach of the planned drone positions (every sample of the motion the
+        references fly, on the floor included), relative to the pair's safe distance
+        (``constraints.safe_distance``), and that pair's safe distance.
+    min_distance_pair : tuple of str
+    min_distance_t_s : float
+    sim_min_distance_m : float
+        The same in the simulation (every control step, the pair of the least margin).
+    sim_min_distance_pair : tuple of str
+    sim_min_distance_t_s : float
+    distance_ok : bool
+        Both stay within ``distance_tol_m`` of the safe distances.
     """
 
     success: bool
@@ -79,6 +123,14 @@ class LiftReport:
     excess_impulse_n_s: float = float("nan")
     order_ok: bool = False
     late_s: float = 0.0
+    min_distance_m: float = float("nan")
+    safe_distance_m: float = float("nan")
+    min_distance_pair: tuple = ()
+    min_distance_t_s: float = float("nan")
+    sim_min_distance_m: float = float("nan")
+    sim_min_distance_pair: tuple = ()
+    sim_min_distance_t_s: float = float("nan")
+    distance_ok: bool = False
 
 
 def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_drones_m,
@@ -115,7 +167,7 @@ def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_dron
 
 def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
              rate_hz: float = 500.0, peak_limit: float = 1.5, ground_z_m: float = 0.0,
-             preroll_s: float | None = None) -> LiftReport:
+             preroll_s: float | None = None, distance_tol_m: float = DISTANCE_TOL_M) -> LiftReport:
     """Fly ``plan`` in MuJoCo with a floor and measure the lift-off (or set-down).
 
     Parameters
@@ -128,6 +180,8 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
         Time held at the end; control rate.
     peak_limit : float
         Largest accepted ratio of the peak tension to the formation's largest.
+    distance_tol_m : float
+        Accepted shortfall of a pair's safe distance, planned and simulated.
     preroll_s : float, optional
         The flight starts this long before the plan, holding its first reference, and is
         measured from the plan's start on. Default: 1 s for a set-down (it starts in the air
@@ -206,7 +260,14 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     end = formation.position_m if plan.kind == "liftoff" else plan.ground_payload_m
     final_err = float(np.linalg.norm(pay[-1] - end))
     order_ok = not early
-    ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit
+    # safe distances: the planned drone positions (every sample, the floor included) and the
+    # simulated ones (every control step)
+    safe = np.asarray(system.constraints.safe_distance_m, float)
+    planned_q = plan.drones_m if plan.drones_m is not None else plan.position_m
+    dmin, dsafe, i0, j0, t_d = closest_pair(planned_q, plan.t_s, safe)
+    sdmin, sdsafe, si, sj, st_d = closest_pair(run.drones_m[w], t, safe)
+    dist_ok = dmin >= dsafe - distance_tol_m and sdmin >= sdsafe - distance_tol_m
+    ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit and dist_ok
     msg = (f"{plan.kind}: cables taut at {', '.join(f'{x:.2f}' for x in t_taut)} s (planned "
            f"{', '.join(f'{x:.2f}' for x in plan.taut_at_s)} s); payload "
            f"{'left' if plan.kind == 'liftoff' else 'reached'} the floor at {t_off:.2f} s; peak "
@@ -218,9 +279,27 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
                 f"{'taut before their turn' if plan.kind == 'liftoff' else 'slack in the air or taut at the end'}")
     if late > 0:
         msg += f"; a cable stayed taut {late:.2f} s past the end of its slackening move"
+    names = system.names
+    if not dist_ok:
+        msg += (f"; drones {names[i0]} and {names[j0]} {dmin:.3f} m apart at {t_d:.2f} s in the "
+                f"plan, closer than their safe distance {dsafe:g} m (simulated: {names[si]} and "
+                f"{names[sj]} {sdmin:.3f} m at {st_d:.2f} s); the {plan.kind} moves every "
+                f"drone {'up from' if plan.kind == 'liftoff' else 'down to'} the floor "
+                "straight below its place in the formation, so drones stacked above nearly "
+                "the same floor spot fly inside each other's safe distance")
     if not run.completed:
         msg += "; the simulation blew up"
+    tilt_f = float(np.degrees(np.arccos(np.clip(np.asarray(formation.rotation)[2, 2], -1, 1))))
+    weight = system.payload.mass_kg * system.gravity
+    if not ok and plan.sideways_n > 0.02 * weight:
+        msg += (f"; the formation is tilted {tilt_f:.2f} deg from level: its cables, turned "
+                f"level with the payload on the floor, pull the payload sideways by up to "
+                f"{plan.sideways_n:.2f} N ({100 * plan.sideways_n / weight:.1f} % of its weight) "
+                f"in the air, which the plan does not rebalance: "
+                f"{'start' if plan.kind == 'liftoff' else 'end'} the mission with a level "
+                "waypoint (rpy_deg [0, 0, yaw])")
     return LiftReport(ok, Status.VERIFIED if ok else Status.VERIFICATION_FAILED, msg, t_taut,
                       [float(x) for x in plan.taut_at_s], t_off, peak.tolist(), ten.tolist(),
                       ratio, rate, swing, tilt, final_err, ratio_max, float(t[k_peak]), impulse,
-                      order_ok, late)
+                      order_ok, late, dmin, dsafe, (names[i0], names[j0]), t_d, sdmin,
+                      (names[si], names[sj]), st_d, dist_ok)
