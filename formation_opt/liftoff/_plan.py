@@ -16,6 +16,7 @@ import numpy as np
 
 from ..core import InputError
 from ..model import System, attachment_points, rpy_to_matrix, stiffness_matrix
+from ._geometry import closest_pair
 
 # min-snap rest-to-rest law s(tau) and its first two derivatives
 _S = np.array([0, 0, 0, 0, 35, -84, 70, -20], float)
@@ -64,6 +65,11 @@ class LiftPlan:
         Per drone, the start and end of its tightening (set-down: slackening) move.
     inverted : bool
         The references come from the controller law inverted along ``drones_m``.
+    spread_m : float
+        Largest horizontal distance of a floor spot from below the drone's taut place (zero
+        unless the spots were spread for the safe distances).
+    stages_s : tuple of float
+        Further times at which every drone is at rest (the end of the first rise stage).
     sideways_n : float
         Largest horizontal resultant of the planned cable forces while the payload is in the
         air (zero for a level formation; a tilted one's cables, turned level with the payload
@@ -85,6 +91,8 @@ class LiftPlan:
     turn_s: np.ndarray | None = None
     inverted: bool = False
     sideways_n: float = 0.0
+    spread_m: float = 0.0
+    stages_s: tuple = ()
 
 
 def _ground_pose(system: System, payload_m, rotation, ground_z_m: float, contact_m: float):
@@ -145,11 +153,114 @@ def _rest(t, h, settle_s, pos, vel, acc, force):
             rest(vel, True), rest(acc, True), rest(force))
 
 
+def _rebalanced(f, cables, arms, force, moment):
+    """Cable forces along ``cables`` nearest to ``f`` (least squares in the tensions) whose
+    resultant is ``force`` and whose moment about the centre of mass (``arms``: attachments
+    relative to it) is ``moment``; ``f`` unchanged when that needs a negative tension."""
+    u = cables / np.linalg.norm(cables, axis=1, keepdims=True)
+    T0 = np.einsum("ij,ij->i", f, u)
+    A = np.vstack([u.T, np.cross(arms, u).T])                       # (6, n)
+    b = np.concatenate([force, moment])
+    dT = np.linalg.lstsq(A, b - A @ T0, rcond=None)[0]             # least-norm correction
+    T = T0 + dT
+    return f if np.any(T < 0) else u * T[:, None]
+
+
+def _turned(s, phi):
+    """Rotation matrices ``exp(s phi)``, shape (len(s), 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.asarray(s, float)[:, None] * phi[None, :]).as_matrix()
+
+
+def _motion(q_taut, q_wp, rise_s, tighten_s, pre_s, lift_s, h, rigid, start, mid, below,
+            order):
+    """The planned drone motion: rise (one stage, or two through ``mid``), tighten in
+    ``order`` (``order[k]``: the k-th drone to tighten), pre-tension, lift.
+
+    ``rigid``: None (the lift moves each drone on a straight line: a translation of the
+    formation) or ``(payload on the floor, payload in the air, rotation vector phi)``: the
+    formation moves as one rigid body, turning by ``exp(s phi)`` about the payload's centre
+    of mass while it translates, so every cable keeps its length.
+
+    Returns ``t, pos, vel, acc`` (N, n, 3) and the times ``(taut_at (n,), t_pre0, t_lift0,
+    total)``.
+    """
+    n = len(q_taut)
+    t_tight0 = rise_s if mid is None else 2 * rise_s
+    rank = np.empty(n, int)
+    rank[np.asarray(order)] = np.arange(n)
+    taut_at = t_tight0 + tighten_s * (rank + 1)
+    t_pre0 = t_tight0 + tighten_s * n
+    t_lift0 = t_pre0 + pre_s
+    total = t_lift0 + lift_s
+    t = np.arange(0.0, total + 0.5 * h, h)
+    pos = np.empty((len(t), n, 3))
+    vel = np.zeros_like(pos)
+    acc = np.zeros_like(pos)
+    for i in range(n):
+        rise = [(0.0, rise_s, start[i], below[i])] if mid is None else \
+            [(0.0, rise_s, start[i], mid[i]), (rise_s, rise_s, mid[i], below[i])]
+        moves = [*rise,
+                 (taut_at[i] - tighten_s, tighten_s, below[i], q_taut[i]),
+                 (t_lift0, lift_s, q_taut[i], q_wp[i])]
+        pos[:, i] = start[i]
+        for t0, T, a, b in moves:
+            tau = (t - t0) / T
+            s, ds, dds = _law(tau)
+            active = t >= t0
+            pos[active, i] = a + s[active, None] * (b - a)
+            inside = (tau > 0) & (tau < 1)
+            vel[inside, i] = (ds[inside, None] / T) * (b - a)
+            acc[inside, i] = (dds[inside, None] / T ** 2) * (b - a)
+    if rigid is not None:
+        p0, p1, phi = rigid
+        k = t >= t_lift0
+        s, ds, dds = _law((t[k] - t_lift0) / lift_s)
+        y = np.einsum("kab,ib->kia", _turned(s, phi), q_taut - p0)     # arms, turned
+        w = np.cross(phi[None, None, :], y)                              # d y / d s
+        dp = (p1 - p0)[None, None, :]
+        pos[k] = p0 + s[:, None, None] * dp + y
+        vel[k] = (ds / lift_s)[:, None, None] * (dp + w)
+        acc[k] = ((dds / lift_s ** 2)[:, None, None] * (dp + w)
+                  + (ds / lift_s)[:, None, None] ** 2 * np.cross(phi[None, None, :], w))
+    return t, pos, vel, acc, (taut_at, t_pre0, t_lift0, total)
+
+
+def _safe_rise(q_taut, p_g, L, slack_m, safe, ground_z_m, start):
+    """Floor spots, rise and tightening order that keep the pairs apart, or None.
+
+    The rise ends a common drop ``delta`` straight below the taut places (pair distances
+    there are the formation's), ``delta`` the largest any cable needs to be ``slack_m``
+    short of taut; the drones tighten from the highest taut place down; the floor spots are
+    spread (:func:`._spots.spread_spots`) when they are closer than the safe distance.
+    """
+    from ._spots import spread_spots
+
+    c = q_taut - p_g
+    cz = c[:, 2]
+    disc = cz ** 2 - (L ** 2 - (L - slack_m) ** 2)
+    if np.any(disc <= 0):
+        return None
+    delta = float(np.max(cz - np.sqrt(disc)))
+    below = q_taut - np.array([0.0, 0.0, delta])
+    if np.any(below[:, 2] <= ground_z_m + 0.05):
+        return None
+    order = np.argsort(-q_taut[:, 2], kind="stable")
+    found = spread_spots(start[:, :2], below, p_g, L, slack_m, safe, ground_z_m)
+    if found is None:
+        return None
+    g, z_star = found
+    start = np.column_stack([g, np.full(len(g), ground_z_m)])
+    return start, np.column_stack([g, z_star]), below, order
+
+
 def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
                  ground_z_m: float = 0.0, contact_m: float = 0.01, slack_m: float = 0.03,
                  rise_s: float = 3.0, tighten_s: float = 1.5, lift_s: float = 4.0,
                  pretension_s: float = 3.0, settle_s: float = 2.0, rate_hz: float = 100.0,
                  invert: bool = True, tensions_n=None, ki_per_s: float = 1.0,
+                 spread: bool = True, distance_tol_m: float = 0.005,
                  _reverse: bool = False) -> LiftPlan:
     """Lift-off references ending at the first formation.
 
@@ -183,6 +294,11 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         the forces): required with ``invert``; ``pd``: the forces come from eq. 8.2.
     ki_per_s : float
         ``model: integral``: the integral gain ratio ``K_I = ki K_p`` (the simulator's).
+    spread : bool
+        When two drones' floor spots below their places are closer than their safe distance
+        (less ``distance_tol_m``), spread the spots and rise in two stages of ``rise_s``
+        each (:func:`._spots.spread_spots`): straight up, then all together to the end of
+        the rise. Default True; the spots stay where they are when no spread is found.
 
     Returns
     -------
@@ -228,43 +344,61 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     else:
         f_wp = (stiffness_matrix(system.controller) @ (ref_wp - q_wp).ravel()).reshape(n, 3)
     f_g = f_wp @ Rrel.T
-    # segments per drone: (t0, T, from, to)
-    t_tight0 = rise_s
-    taut_at = t_tight0 + tighten_s * (np.arange(n) + 1)
-    t_pre0 = t_tight0 + tighten_s * n
+    rigid = None
+    if not np.allclose(Rrel, np.eye(3), rtol=0.0, atol=1e-12):
+        # a tilted formation turned level with the payload on the floor: its forces, turned
+        # with it, lean with it (their resultant tilted by the same angle) and would push the
+        # payload sideways; rebalance the tensions along the turned cables
+        f_g = _rebalanced(f_g, q_taut - p_g, p_g - pg, f_wp.sum(axis=0),
+                          np.cross(p_wp - np.asarray(payload_m, float), f_wp).sum(axis=0))
+        # ... and lifted as one rigid body, turning to the formation's attitude on the way
+        from scipy.spatial.transform import Rotation
+
+        rigid = (pg, np.asarray(payload_m, float), Rotation.from_matrix(Rrel.T).as_rotvec())
     # pre-tension on the floor first, the drones staying put while the cable forces grow to
     # the formation's (balanced horizontal pulls: no sliding on the floor; the vertical ones
     # take the weight off the floor; an integral loop's integrators charge). Without it the
     # drones would rise before their cables carry the payload. Integral loop flown without
     # inversion (references = motion): no pause, the integrators take the load during the lift.
     pre = 0.0 if system.controller.model == "integral" and not invert else pretension_s
-    t_lift0 = t_pre0 + pre
-    total = t_lift0 + lift_s
     h = _grid_step(system, rate_hz)
-    t = np.arange(0.0, total + 0.5 * h, h)
-    pos = np.empty((len(t), n, 3))
-    vel = np.zeros_like(pos)
-    acc = np.zeros_like(pos)
-    for i in range(n):
-        moves = [(0.0, rise_s, start[i], below[i]),
-                 (taut_at[i] - tighten_s, tighten_s, below[i], q_taut[i]),
-                 (t_lift0, lift_s, q_taut[i], q_wp[i])]
-        pos[:, i] = start[i]
-        for t0, T, a, b in moves:
-            tau = (t - t0) / T
-            s, ds, dds = _law(tau)
-            active = t >= t0
-            pos[active, i] = a + s[active, None] * (b - a)
-            inside = (tau > 0) & (tau < 1)
-            vel[inside, i] = (ds[inside, None] / T) * (b - a)
-            acc[inside, i] = (dds[inside, None] / T ** 2) * (b - a)
+    geo = (q_taut, q_wp, rise_s, tighten_s, pre, lift_s, h, rigid)
+    t, pos, vel, acc, times = _motion(*geo, start, None, below, np.arange(n))
+    mid, spread_m = None, 0.0
+    safe = np.asarray(system.constraints.safe_distance_m, float)
+    if spread and n > 1:
+        # drones stacked above nearly the same floor spot start and rise straight up inside
+        # each other's safe distance, and come closer when the lower one of a pair tightens
+        # first: spread the floor spots (_spots), rise in two stages to a common drop below
+        # the formation, tighten from the top down (a pair then never comes closer than in
+        # the formation: the one that moves up first is the upper one)
+        before = times[1]
+        d0, ds0 = closest_pair(pos[t < before], t[t < before], safe)[:2]
+        if d0 < ds0 - distance_tol_m:
+            safe_plan = _safe_rise(q_taut, p_g, L, slack_m, safe, ground_z_m, start)
+            if safe_plan is not None:
+                start2, mid2, below2, order = safe_plan
+                cand = _motion(*geo, start2, mid2, below2, order)
+                before2 = cand[4][1]
+                k2 = cand[0] < before2
+                d1, ds1 = closest_pair(cand[1][k2], cand[0][k2], safe)[:2]
+                if d1 >= ds1 - distance_tol_m:
+                    t, pos, vel, acc, times = cand
+                    start, mid, below = start2, mid2, below2
+                    spread_m = float(np.linalg.norm(start[:, :2] - q_taut[:, :2], axis=1).max())
+    taut_at, t_pre0, t_lift0, total = times[0], times[1], times[2], times[3]
     # cable forces: zero while slack, growing during the pre-tension (pd) or at the start of
     # the lift, then the formation's scaled by the payload's vertical acceleration
     s_pre = _law((t - t_pre0) / pre)[0] if pre > 0 else (t >= t_lift0).astype(float)
     s_lift, _, dds_lift = _law((t - t_lift0) / lift_s)
     a_z = dds_lift / lift_s ** 2 * (q_wp - q_taut)[:, 2].mean()
     grow = s_pre if pre > 0 else s_lift
-    force = grow[:, None, None] * (f_g + s_lift[:, None, None] * (f_wp - f_g))
+    if rigid is None:
+        force = grow[:, None, None] * (f_g + s_lift[:, None, None] * (f_wp - f_g))
+    else:   # tensions interpolated along the turning cables
+        a_z = dds_lift / lift_s ** 2 * (rigid[1] - rigid[0])[2]
+        level = f_g + s_lift[:, None, None] * (f_wp @ Rrel.T - f_g)
+        force = grow[:, None, None] * np.einsum("kab,kib->kia", _turned(s_lift, rigid[2]), level)
     force *= (1.0 + a_z / system.gravity)[:, None, None]
     airborne = t > t_lift0
     sideways = float(np.linalg.norm(force[airborne].sum(axis=1)[:, :2], axis=1).max()) \
@@ -272,11 +406,13 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     kind = "liftoff"
     turn = np.stack([taut_at - tighten_s, taut_at], axis=1)
     lift = (t_lift0, total)
+    stages = () if mid is None else (rise_s,)
     if _reverse:    # set-down: the same motion played backwards
         pos, vel, acc, force = pos[::-1].copy(), -vel[::-1], acc[::-1].copy(), force[::-1].copy()
         taut_at = total - taut_at
         turn = total - turn[:, ::-1]
         lift = (0.0, total - t_lift0)
+        stages = tuple(total - x for x in stages)
         kind = "setdown"
     # rest at the end while the references settle (the inversion's delayed terms and
     # filters converge to eq. 8.2 geometrically, not at once; an integral loop's references
@@ -314,7 +450,7 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         ra = ra + (dds / settle_s ** 2)[:, None, None] * miss
     return LiftPlan(t, rp, rv, ra, pg, quat_g, pos[0].copy(), taut_at, lift, kind,
                     drones_m=pos, forces_n=force, turn_s=turn, inverted=invert,
-                    sideways_n=sideways)
+                    sideways_n=sideways, spread_m=spread_m, stages_s=stages)
 
 
 def plan_setdown(system: System, drones_m, references_m, payload_m, rotation, **kw) -> LiftPlan:

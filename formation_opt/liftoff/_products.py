@@ -37,7 +37,7 @@ PHASES = ("liftoff", "mission", "setdown")
 def _marks(plan: LiftPlan) -> np.ndarray:
     """Phase boundaries of every drone (every drone and reference is at rest there)."""
     t0, t1 = float(plan.t_s[0]), float(plan.t_s[-1])
-    marks = [t0, t1, *plan.lift_s, *np.ravel(plan.turn_s)]
+    marks = [t0, t1, *plan.lift_s, *np.ravel(plan.turn_s), *plan.stages_s]
     return np.unique(np.clip(np.round(np.asarray(marks, float), 9), t0, t1))
 
 
@@ -115,7 +115,8 @@ def _report_dict(rep) -> dict:
             "min_distance_t_s": rep.min_distance_t_s,
             "sim_min_distance_m": rep.sim_min_distance_m,
             "sim_min_distance_pair": list(rep.sim_min_distance_pair),
-            "sim_min_distance_t_s": rep.sim_min_distance_t_s, "distance_ok": rep.distance_ok}
+            "sim_min_distance_t_s": rep.sim_min_distance_t_s, "distance_ok": rep.distance_ok,
+            "tracking_m": rep.tracking_m}
 
 
 def _frame_rows(t_s: np.ndarray, names, polys: list, phase: str):
@@ -271,7 +272,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
         "slack_allowed_s": [[0.0, float(lo_plan.lift_s[0])]],
         "rest_s": [float(x) for x in _marks(lo_plan)],
         "options": dataclasses.asdict(opts),
-        "liftoff": {**_report_dict(lo[3]), "fit_error_m": lo[4]},
+        "liftoff": {**_report_dict(lo[3]), "fit_error_m": lo[4],
+                    "floor_spread_m": lo_plan.spread_m},
     }
     if end is not None:
         sd_plan = end[0]
@@ -281,7 +283,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
                        "payload_quat": sd_plan.ground_quat.tolist()}
         info["slack_allowed_s"].append([t_end + float(sd_plan.lift_s[1]), None])   # to the end
         info["rest_s"] += [t_end + float(x) for x in _marks(sd_plan)]
-        info["setdown"] = {**_report_dict(end[3]), "fit_error_m": end[4]}
+        info["setdown"] = {**_report_dict(end[3]), "fit_error_m": end[4],
+                           "floor_spread_m": end[0].spread_m}
     info["files"] = ["trajectory.csv", "payload_trajectory.csv", *written_cs, LIFTOFF_JSON]
     info["success"] = bool(lo[3].success and (end is None or end[3].success))
     atomic_write_json(folder / LIFTOFF_JSON, info)

@@ -8,43 +8,13 @@ import numpy as np
 
 from ..core import Status
 from ..model import System, quat_to_matrix
+from ._geometry import closest_pair
 from ._plan import LiftPlan
 
 TAUT_N = 1e-3          # a cable carrying more than this is taut
 TAUT_GAP_M = 5e-4      # ... and so is one within this of its length
 OFF_GROUND_M = 1e-3    # the payload has left the floor when its contact is this high
 DISTANCE_TOL_M = 0.005  # accepted shortfall of a pair's safe distance (trajectory.distance_tol)
-CHUNK_ROWS = 100_000    # samples x pairs per chunk of the distance check
-
-
-def closest_pair(positions_m, t_s, safe_m):
-    """The pair of drones that comes closest to (or deepest inside) its safe distance.
-
-    Parameters
-    ----------
-    positions_m : ndarray, shape (N, n, 3)
-    t_s : ndarray, shape (N,)
-    safe_m : ndarray, shape (n, n)
-        Safe distance per pair.
-
-    Returns
-    -------
-    tuple
-        ``(distance_m, safe_m, i, j, t_s)`` at the sample where ``distance - safe`` is least.
-    """
-    X = np.asarray(positions_m, float)
-    N, n = X.shape[:2]
-    iu, ju = np.triu_indices(n, 1)
-    ds = np.asarray(safe_m, float)[iu, ju]
-    best = (np.inf, 0, 0)
-    step = max(1, CHUNK_ROWS // max(len(iu), 1))
-    for k0 in range(0, N, step):
-        d = np.linalg.norm(X[k0:k0 + step, iu] - X[k0:k0 + step, ju], axis=2) - ds
-        k, p = np.unravel_index(int(np.argmin(d)), d.shape)
-        if d[k, p] < best[0]:
-            best = (float(d[k, p]), k0 + k, p)
-    gap, k, p = best
-    return gap + float(ds[p]), float(ds[p]), int(iu[p]), int(ju[p]), float(t_s[k])
 
 
 @dataclass(eq=False)
@@ -103,6 +73,9 @@ class LiftReport:
     sim_min_distance_t_s : float
     distance_ok : bool
         Both stay within ``distance_tol_m`` of the safe distances.
+    tracking_m : float
+        Largest distance of a simulated drone from its planned position while the payload
+        is planned in the air (the lift or the lowering).
     """
 
     success: bool
@@ -131,6 +104,7 @@ class LiftReport:
     sim_min_distance_pair: tuple = ()
     sim_min_distance_t_s: float = float("nan")
     distance_ok: bool = False
+    tracking_m: float = float("nan")
 
 
 def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_drones_m,
@@ -268,6 +242,17 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     sdmin, sdsafe, si, sj, st_d = closest_pair(run.drones_m[w], t, safe)
     dist_ok = dmin >= dsafe - distance_tol_m and sdmin >= sdsafe - distance_tol_m
     ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit and dist_ok
+    # how closely the simulated drones follow the planned motion while the payload is in the
+    # air (planned: from the start of the lift to the end of the lowering)
+    a0, a1 = plan.lift_s
+    k_air = (t >= a0) & (t <= a1)
+    tracking = 0.0
+    if k_air.any() and plan.drones_m is not None:
+        flat = planned_q.reshape(len(plan.t_s), -1)
+        want = np.stack([np.interp(t[k_air], plan.t_s, col) for col in flat.T], axis=1)
+        got = run.drones_m[w][k_air].reshape(int(k_air.sum()), -1)
+        tracking = float(np.linalg.norm((got - want).reshape(len(want), -1, 3), axis=2).max())
+    lead = float(np.linalg.norm(plan.position_m - planned_q, axis=2).max())
     msg = (f"{plan.kind}: cables taut at {', '.join(f'{x:.2f}' for x in t_taut)} s (planned "
            f"{', '.join(f'{x:.2f}' for x in plan.taut_at_s)} s); payload "
            f"{'left' if plan.kind == 'liftoff' else 'reached'} the floor at {t_off:.2f} s; peak "
@@ -280,13 +265,26 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     if late > 0:
         msg += f"; a cable stayed taut {late:.2f} s past the end of its slackening move"
     names = system.names
-    if not dist_ok:
+    if plan.kind == "setdown" and ratio_max > peak_limit and t[k_peak] >= t_off - 0.05:
+        msg += (f"; the peak came as the payload met the floor ({t_off:.2f} s, planned "
+                f"{a1:.2f} s): the drones trailed the planned lowering by up to "
+                f"{1e3 * tracking:.1f} mm (their references lead them by up to {lead:.2f} m: "
+                "a soft loop), so the payload met the floor off its plan with the cables "
+                "still carrying it, and bounced; lower more slowly (raise liftoff.lift_s)")
+    if dmin < dsafe - distance_tol_m:
         msg += (f"; drones {names[i0]} and {names[j0]} {dmin:.3f} m apart at {t_d:.2f} s in the "
                 f"plan, closer than their safe distance {dsafe:g} m (simulated: {names[si]} and "
-                f"{names[sj]} {sdmin:.3f} m at {st_d:.2f} s); the {plan.kind} moves every "
-                f"drone {'up from' if plan.kind == 'liftoff' else 'down to'} the floor "
-                "straight below its place in the formation, so drones stacked above nearly "
-                "the same floor spot fly inside each other's safe distance")
+                f"{names[sj]} {sdmin:.3f} m at {st_d:.2f} s)")
+        if plan.spread_m == 0.0:
+            msg += (f"; the {plan.kind} moves every drone "
+                    f"{'up from' if plan.kind == 'liftoff' else 'down to'} the floor straight "
+                    "below its place in the formation, so drones stacked above nearly the same "
+                    "floor spot fly inside each other's safe distance; the floor spots were not "
+                    "spread (none found within the cables' reach, or spread=False)")
+    elif sdmin < sdsafe - distance_tol_m:
+        msg += (f"; simulated drones {names[si]} and {names[sj]} {sdmin:.3f} m apart at "
+                f"{st_d:.2f} s, closer than their safe distance {sdsafe:g} m (planned at least "
+                f"{dmin:.3f} m: the drones left the plan)")
     if not run.completed:
         msg += "; the simulation blew up"
     tilt_f = float(np.degrees(np.arccos(np.clip(np.asarray(formation.rotation)[2, 2], -1, 1))))
@@ -302,4 +300,4 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
                       [float(x) for x in plan.taut_at_s], t_off, peak.tolist(), ten.tolist(),
                       ratio, rate, swing, tilt, final_err, ratio_max, float(t[k_peak]), impulse,
                       order_ok, late, dmin, dsafe, (names[i0], names[j0]), t_d, sdmin,
-                      (names[si], names[sj]), st_d, dist_ok)
+                      (names[si], names[sj]), st_d, dist_ok, tracking)
