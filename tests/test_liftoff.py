@@ -123,3 +123,98 @@ def test_rigid_plate_rests_on_its_footprint_and_lifts_level():
     assert up.tilt_deg < 0.5 and up.peak_ratio_of_max <= 1.5
     down = validate(s, plan_setdown(s, f.positions_m, f.references_m, w.position_m, w.rotation), f)
     assert down.success, down.message
+
+
+def _stacked_ring(n=6, safe=0.6, radius=0.3):
+    """A ring whose cables alternate 1.0 / 1.6 m: the formation has two layers of drones, the
+    long-cable ones 0.6 m above the short-cable ones and only 0.35 m beside them. Controller
+    ``integral`` with the default (soft) gains kp = kd = 1, ki = 1."""
+    ang = 2 * np.pi * np.arange(n) / n
+    return {"name": "stacked ring", "gravity": 9.81, "constraints": {"safe_distance": safe},
+            "controller": {"model": "integral"},
+            "drones": [{"name": f"d{i + 1}", "mass": 0.5, "cable_length": [1.0, 1.6][i % 2],
+                        "max_thrust": 20.0, "power_coeff": 1.0} for i in range(n)],
+            "payload": {"mass": 2.0, "inertia": {"box": [2 * radius, 2 * radius, 0.02]},
+                        "attachments": [[float(radius * np.cos(a)), float(radius * np.sin(a)),
+                                         0.0] for a in ang]},
+            "mission": {"waypoints": [{"t": 0.0, "position": [0, 0, 1.5],
+                                       "rpy_deg": [0, 0, 0]}]}}
+
+
+@pytest.fixture(scope="module")
+def stacked():
+    s = fo.system_from_dict(_stacked_ring(), source="stacked ring")
+    w = s.waypoints[0]
+    f = fo.FormationSolver(s, fo.SolverOptions(starts=8, seed=0)).solve(w.position_m, w.rotation)
+    assert f.success
+    return s, w, f
+
+
+def test_soft_integral_loop_follows_the_inverted_rise(stacked):
+    """The 20-drone ring's failure, on 6 drones: with references equal to the motion (what
+    the integral loop used to get) the soft loop trails the 3 s rise and overshoots its end
+    past the 3 cm of slack, so every cable snaps taut at once; the references from the
+    integral law inverted along the motion make the simulated drones follow it."""
+    from scipy.integrate import cumulative_trapezoid
+
+    from formation_opt.liftoff import plan_liftoff, validate
+
+    s, w, f = stacked
+    args = (s, f.positions_m, f.references_m, w.position_m, w.rotation)
+    base = validate(s, plan_liftoff(*args, tensions_n=f.tensions_n, invert=False, spread=False), f)
+    assert not base.order_ok and base.peak_ratio_of_max > 10.0
+    assert max(base.taut_s) < 3.5                           # all at the end of the rise
+    plan = plan_liftoff(*args, tensions_n=f.tensions_n)
+    # hand derivation, during the rise (slack cables, no couplings, no feed-forward): the
+    # loop kp E + kd D + ki kp int E with D = -q' must give m q'' (+ m g), i.e.
+    # kp E + ki kp Z = m q'' + kd q', Z = int E dt (here by the trapezoid rule)
+    k = plan.t_s <= 3.0
+    E = (plan.position_m - plan.drones_m)[k, 0, 2]
+    Z = cumulative_trapezoid(E, plan.t_s[k], initial=0.0)
+    q = plan.drones_m[k, 0, 2]
+    qd = np.gradient(q, plan.t_s[k])
+    qdd = np.gradient(qd, plan.t_s[k])
+    kp, kd, m = s.controller.kp[0, 2, 2], s.controller.kd[0, 2, 2], s.masses_kg[0]
+    lhs = kp * E + 1.0 * kp * Z
+    rhs = m * qdd + kd * qd
+    assert np.abs(lhs - rhs)[5:-5].max() < 0.01 * np.abs(rhs).max()
+    rep = validate(s, plan, f)
+    assert rep.success, rep.message
+    assert rep.peak_ratio_of_max <= 1.5 and rep.tracking_m < 0.005
+    assert np.all(np.array(rep.taut_s) >= plan.turn_s[:, 0])
+
+
+def test_stacked_drones_start_on_spread_floor_spots(stacked):
+    """Below their places the long- and short-cable drones sit 0.35 m apart (safe 0.6 m):
+    the validation says so, naming the pair; the default plan spreads the floor spots
+    within the cables' reach and rises in two stages, every pair apart at every sample."""
+    from formation_opt.liftoff import plan_liftoff, validate
+
+    s, w, f = stacked
+    args = (s, f.positions_m, f.references_m, w.position_m, w.rotation)
+    safe = 0.6
+    iu, ju = np.triu_indices(s.n, 1)
+    close = plan_liftoff(*args, tensions_n=f.tensions_n, spread=False)
+    g = close.start_drones_m
+    d_floor = np.linalg.norm(g[iu] - g[ju], axis=1)
+    assert d_floor.min() < 0.4
+    rep = validate(s, close, f)
+    assert not rep.success and not rep.distance_ok
+    assert rep.min_distance_m == pytest.approx(d_floor.min(), abs=1e-9)
+    assert rep.min_distance_t_s == 0.0
+    assert f"drones {rep.min_distance_pair[0]} and {rep.min_distance_pair[1]} 0.346 m apart" \
+        in rep.message and "safe distance 0.6 m" in rep.message
+
+    plan = plan_liftoff(*args, tensions_n=f.tensions_n)
+    assert plan.spread_m > 0.1
+    X = plan.drones_m                                       # every sample, the floor included
+    d = np.linalg.norm(X[:, iu] - X[:, ju], axis=2)
+    assert d.min() >= safe - 1e-3
+    # on the floor every cable is slack: the drone is within its cable's reach, slack_m short
+    p_g = fo.attachment_points(s, plan.ground_payload_m, fo.quat_to_matrix(plan.ground_quat))
+    assert np.all(np.linalg.norm(plan.start_drones_m - p_g, axis=1) <= s.cable_lengths_m - 0.03 + 1e-9)
+    np.testing.assert_allclose(plan.start_drones_m[:, 2], 0.0)
+    rep = validate(s, plan, f)
+    assert rep.success, rep.message
+    assert rep.distance_ok and rep.sim_min_distance_m >= safe - 0.005
+    assert rep.peak_ratio_of_max <= 1.5

@@ -115,3 +115,59 @@ def test_bad_liftoff_section_is_refused_before_solving(tmp_path, capsys, section
     rc = cli.main(["solve", str(_mission(tmp_path, section)), "-o", str(out), "--quiet"])
     assert rc == 2
     assert key in capsys.readouterr().err and not out.exists()
+
+
+def _stacked_mission(root):
+    from test_liftoff import _stacked_ring
+
+    d = _stacked_ring()
+    d["liftoff"] = {"enabled": True}
+    d["trajectory"] = {"rate_hz": 50}
+    path = root / "stacked.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+def test_stacked_team_lifts_off_from_spread_floor_spots(tmp_path, capsys):
+    """Two layers of drones above nearly the same floor spots (0.35 m apart, safe 0.6 m):
+    ``solve`` starts them on spread floor spots; judged on the written files (pair distances
+    recomputed from trajectory.csv and crazyflies.yaml) and on the whole flight simulated."""
+    out = tmp_path / "out"
+    rc = cli.main(["solve", str(_stacked_mission(tmp_path)), "-o", str(out), "--quiet",
+                   "--no-plot", "--export", "crazyswarm", "--simulate"])
+    assert rc == 0, capsys.readouterr().err
+    traj = pd.read_csv(out / "trajectory.csv")
+    first = traj.groupby("drone").head(1).set_index("drone")
+    last = traj.groupby("drone").tail(1).set_index("drone")
+    frag = yaml.safe_load((out / "crazyswarm" / "crazyflies.yaml").read_text())
+    for rows in (first, last):
+        xyz = rows[["x", "y", "z"]].to_numpy(float)
+        iu, ju = np.triu_indices(len(xyz), 1)
+        assert np.linalg.norm(xyz[iu] - xyz[ju], axis=1).min() >= 0.6 - 1e-6
+        np.testing.assert_allclose(xyz[:, 2], 0.0, atol=1e-6)        # on the floor
+    init = np.array([frag["robots"][n]["initial_position"] for n in first.index], float)
+    np.testing.assert_allclose(init, first[["x", "y", "z"]].to_numpy(float), atol=5e-4)  # mm
+    info = json.loads((out / "liftoff.json").read_text())
+    for kind in ("liftoff", "setdown"):
+        assert info[kind]["success"] and info[kind]["distance_ok"], info[kind]["message"]
+        assert info[kind]["floor_spread_m"] > 0.1
+    ss = json.loads((out / "sim" / "sim_summary.json").read_text())
+    assert ss["min_distance_m"] >= 0.6 - 0.005           # the whole flight, every step
+    assert "closer than the safe distance" not in capsys.readouterr().err
+
+
+def test_stacked_team_without_a_spread_fails_naming_the_pair(tmp_path, capsys, monkeypatch):
+    """No spread found (forced here): the lift-off fails on the safe distance, and solve
+    exits 1 with a message naming the pair, its distance and the time."""
+    import formation_opt.liftoff._spots as spots
+
+    monkeypatch.setattr(spots, "spread_spots", lambda *a, **k: None)
+    out = tmp_path / "out"
+    rc = cli.main(["solve", str(_stacked_mission(tmp_path)), "-o", str(out), "--no-plot"])
+    cap = capsys.readouterr()
+    assert rc == 1
+    assert "TOO CLOSE" in cap.out
+    assert "0.346 m apart at 0.00 s in the plan, closer than their safe distance 0.6 m" in cap.err
+    info = json.loads((out / "liftoff.json").read_text())
+    assert not info["success"] and not info["liftoff"]["distance_ok"]
+    assert info["liftoff"]["min_distance_m"] == pytest.approx(0.3464, abs=1e-4)
