@@ -28,7 +28,7 @@ from ..core import atomic_write_csv, atomic_write_json
 from ..model import System
 from ._options import LiftoffOptions
 from ._plan import LiftPlan, plan_liftoff, plan_setdown
-from ._validate import validate
+from ._validate import DISTANCE_TOL_M, validate
 
 LIFTOFF_JSON = "liftoff.json"
 PHASES = ("liftoff", "mission", "setdown")
@@ -298,6 +298,18 @@ def _cs_path(folder: Path, name: str) -> Path | None:
     return p if p.is_file() else None
 
 
+def _closest(r: dict) -> str:
+    """The closest pair of a phase: planned, or simulated when only the simulation failed."""
+    planned_ok = r["min_distance_m"] >= r["safe_distance_m"] - DISTANCE_TOL_M
+    if r["distance_ok"] or not planned_ok:
+        return (f"closest drones {' and '.join(r['min_distance_pair'])} "
+                f"{r['min_distance_m']:.3f} m (safe {r['safe_distance_m']:g} m)"
+                f"{'' if r['distance_ok'] else ' TOO CLOSE'}")
+    return (f"closest drones {' and '.join(r['min_distance_pair'])} {r['min_distance_m']:.3f} m "
+            f"planned (safe {r['safe_distance_m']:g} m), simulated "
+            f"{' and '.join(r['sim_min_distance_pair'])} {r['sim_min_distance_m']:.3f} m TOO CLOSE")
+
+
 def report_line(info: dict) -> str:
     """One terminal line per phase: peak tension against the formation's, swing, verdict."""
     lines = []
@@ -309,8 +321,5 @@ def report_line(info: dict) -> str:
                      f"{r['peak_tension_n']:.3g} N = {r['peak_ratio_of_max']:.2f} x the "
                      f"formation's largest, payload swing {1e3 * r['swing_m']:.1f} mm, tilt "
                      f"{r['tilt_deg']:.2f} deg, cables in turn: "
-                     f"{'yes' if r['order_ok'] else 'NO'}, closest drones "
-                     f"{' and '.join(r['min_distance_pair'])} {r['min_distance_m']:.3f} m "
-                     f"(safe {r['safe_distance_m']:g} m)"
-                     f"{'' if r['distance_ok'] else ' TOO CLOSE'}")
+                     f"{'yes' if r['order_ok'] else 'NO'}, {_closest(r)}")
     return "\n".join(lines)
