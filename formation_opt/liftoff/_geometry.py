@@ -20,11 +20,14 @@ def closest_pair(positions_m, t_s, safe_m):
     Returns
     -------
     tuple
-        ``(distance_m, safe_m, i, j, t_s)`` at the sample where ``distance - safe`` is least.
+        ``(distance_m, safe_m, i, j, t_s)`` at the sample where ``distance - safe`` is least
+        (one drone: ``(inf, 0, 0, 0, t_s[0])``).
     """
     X = np.asarray(positions_m, float)
     N, n = X.shape[:2]
     iu, ju = np.triu_indices(n, 1)
+    if not len(iu):                                  # one drone: no pair
+        return float("inf"), 0.0, 0, 0, float(t_s[0])
     ds = np.asarray(safe_m, float)[iu, ju]
     best = (np.inf, 0, 0)
     step = max(1, CHUNK_ROWS // max(len(iu), 1))

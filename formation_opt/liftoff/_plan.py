@@ -283,7 +283,9 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         take up the load here).
     settle_s : float
         Rest at the end, while the references settle to the end's eq. 8.2 offsets (what is
-        left after it, at most :data:`SETTLE_WARN_M`, is blended out over it).
+        left after it, at most :data:`SETTLE_WARN_M`, is blended out over it). An inverted
+        ``integral`` loop rests longer when its references are not yet within
+        :data:`SETTLE_INTEGRAL_M` of the end (at most :data:`SETTLE_MAX_S`).
     rate_hz : float
         Sample rate of the plan (the step is at most the smallest controller delay).
     invert : bool
@@ -295,10 +297,14 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     ki_per_s : float
         ``model: integral``: the integral gain ratio ``K_I = ki K_p`` (the simulator's).
     spread : bool
-        When two drones' floor spots below their places are closer than their safe distance
-        (less ``distance_tol_m``), spread the spots and rise in two stages of ``rise_s``
-        each (:func:`._spots.spread_spots`): straight up, then all together to the end of
-        the rise. Default True; the spots stay where they are when no spread is found.
+        When the rise or the tightening brings two drones closer than their safe distance
+        (less ``distance_tol_m``): spread the floor spots (:func:`._spots.spread_spots`),
+        rise in two stages of ``rise_s`` each (straight up, then all together) to a common
+        drop below the taut places, and tighten from the highest place down
+        (:func:`_safe_rise`). Default True; the plan stays as it is when that is not found
+        or does not keep the pairs apart either.
+    distance_tol_m : float
+        Accepted shortfall of a safe distance (as in the validation).
 
     Returns
     -------
@@ -387,8 +393,9 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
                     start, mid, below = start2, mid2, below2
                     spread_m = float(np.linalg.norm(start[:, :2] - q_taut[:, :2], axis=1).max())
     taut_at, t_pre0, t_lift0, total = times[0], times[1], times[2], times[3]
-    # cable forces: zero while slack, growing during the pre-tension (pd) or at the start of
-    # the lift, then the formation's scaled by the payload's vertical acceleration
+    # cable forces: zero while slack, growing during the pre-tension (or, integral loop not
+    # inverted, at the start of the lift), then the formation's scaled by the payload's
+    # vertical acceleration
     s_pre = _law((t - t_pre0) / pre)[0] if pre > 0 else (t >= t_lift0).astype(float)
     s_lift, _, dds_lift = _law((t - t_lift0) / lift_s)
     a_z = dds_lift / lift_s ** 2 * (q_wp - q_taut)[:, 2].mean()

@@ -300,6 +300,8 @@ def _cs_path(folder: Path, name: str) -> Path | None:
 
 def _closest(r: dict) -> str:
     """The closest pair of a phase: planned, or simulated when only the simulation failed."""
+    if len(set(r["min_distance_pair"])) < 2:
+        return "one drone"
     planned_ok = r["min_distance_m"] >= r["safe_distance_m"] - DISTANCE_TOL_M
     if r["distance_ok"] or not planned_ok:
         return (f"closest drones {' and '.join(r['min_distance_pair'])} "
