@@ -218,3 +218,23 @@ def test_stacked_drones_start_on_spread_floor_spots(stacked):
     assert rep.success, rep.message
     assert rep.distance_ok and rep.sim_min_distance_m >= safe - 0.005
     assert rep.peak_ratio_of_max <= 1.5
+
+
+def test_tilted_formation_that_cannot_be_rebalanced_fails_with_the_reason():
+    """A first formation pitched 5 deg: turned level on the floor, its six cables cannot
+    carry the weight without a sideways pull (W sin 5 deg by hand); the payload swings off
+    its path in the simulator and the lift-off fails saying why."""
+    from formation_opt.liftoff import plan_liftoff, validate
+
+    d = _stacked_ring()
+    d["mission"]["waypoints"][0]["rpy_deg"] = [0, 5, 0]
+    s = fo.system_from_dict(d, source="tilted ring")
+    w = s.waypoints[0]
+    f = fo.FormationSolver(s, fo.SolverOptions(starts=8, seed=0)).solve(w.position_m, w.rotation)
+    plan = plan_liftoff(s, f.positions_m, f.references_m, w.position_m, w.rotation,
+                        tensions_n=f.tensions_n)
+    weight = s.payload.mass_kg * s.gravity
+    assert plan.sideways_n == pytest.approx(weight * np.sin(np.radians(5.0)), rel=0.05)
+    rep = validate(s, plan, f)
+    assert not rep.success and rep.swing_m > 0.02
+    assert "tilted 5.00 deg from level" in rep.message and "level waypoint" in rep.message

@@ -156,14 +156,16 @@ def _rest(t, h, settle_s, pos, vel, acc, force):
 def _rebalanced(f, cables, arms, force, moment):
     """Cable forces along ``cables`` nearest to ``f`` (least squares in the tensions) whose
     resultant is ``force`` and whose moment about the centre of mass (``arms``: attachments
-    relative to it) is ``moment``; ``f`` unchanged when that needs a negative tension."""
+    relative to it) is ``moment``; ``f`` unchanged when no tensions do it (fewer than six
+    independent cables) or when that needs a negative tension."""
     u = cables / np.linalg.norm(cables, axis=1, keepdims=True)
     T0 = np.einsum("ij,ij->i", f, u)
     A = np.vstack([u.T, np.cross(arms, u).T])                       # (6, n)
     b = np.concatenate([force, moment])
     dT = np.linalg.lstsq(A, b - A @ T0, rcond=None)[0]             # least-norm correction
     T = T0 + dT
-    return f if np.any(T < 0) else u * T[:, None]
+    exact = np.linalg.norm(A @ T - b) <= 1e-9 * max(1.0, float(np.linalg.norm(b)))
+    return u * T[:, None] if exact and np.all(T >= 0) else f
 
 
 def _turned(s, phi):

@@ -15,6 +15,7 @@ TAUT_N = 1e-3          # a cable carrying more than this is taut
 TAUT_GAP_M = 5e-4      # ... and so is one within this of its length
 OFF_GROUND_M = 1e-3    # the payload has left the floor when its contact is this high
 DISTANCE_TOL_M = 0.005  # accepted shortfall of a pair's safe distance (trajectory.distance_tol)
+PAYLOAD_TOL_M = 0.02    # accepted payload swing in the air and error at the end
 
 
 @dataclass(eq=False)
@@ -25,8 +26,9 @@ class LiftReport:
     ----------
     success : bool
         The simulation completed, every cable came taut (went slack) in the planned order, the
-        payload left (reached) the floor, and the peak tension stayed below ``peak_limit``
-        times the formation's.
+        payload left (reached) the floor, the peak tension stayed below ``peak_limit``
+        times the formation's, every pair kept its safe distance (``distance_ok``), and the
+        payload's swing and final error stayed within :data:`PAYLOAD_TOL_M`.
     status : Status
     message : str
     taut_s : list of float
@@ -241,7 +243,9 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     dmin, dsafe, i0, j0, t_d = closest_pair(planned_q, plan.t_s, safe)
     sdmin, sdsafe, si, sj, st_d = closest_pair(run.drones_m[w], t, safe)
     dist_ok = dmin >= dsafe - distance_tol_m and sdmin >= sdsafe - distance_tol_m
-    ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit and dist_ok
+    pose_ok = swing <= PAYLOAD_TOL_M and final_err <= PAYLOAD_TOL_M
+    ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit and \
+        dist_ok and pose_ok
     # how closely the simulated drones follow the planned motion while the payload is in the
     # air (planned: from the start of the lift to the end of the lowering)
     a0, a1 = plan.lift_s
@@ -265,11 +269,17 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     if late > 0:
         msg += f"; a cable stayed taut {late:.2f} s past the end of its slackening move"
     names = system.names
-    if plan.kind == "setdown" and ratio_max > peak_limit and t[k_peak] >= t_off - 0.05:
+    if not pose_ok:
+        msg += (f"; the payload swung {1e3 * swing:.1f} mm off its planned path and ended "
+                f"{1e3 * final_err:.1f} mm from its planned pose (accepted "
+                f"{1e3 * PAYLOAD_TOL_M:g} mm)")
+    weight = system.payload.mass_kg * system.gravity
+    if plan.kind == "setdown" and ratio_max > peak_limit and t[k_peak] >= t_off - 0.05 \
+            and plan.sideways_n <= 0.02 * weight:
         msg += (f"; the peak came as the payload met the floor ({t_off:.2f} s, planned "
                 f"{a1:.2f} s): the drones trailed the planned lowering by up to "
-                f"{1e3 * tracking:.1f} mm (their references lead them by up to {lead:.2f} m: "
-                "a soft loop), so the payload met the floor off its plan with the cables "
+                f"{1e3 * tracking:.1f} mm (their references lead them by up to {lead:.2f} m), "
+                "so the payload met the floor off its plan with the cables "
                 "still carrying it, and bounced; lower more slowly (raise liftoff.lift_s)")
     if dmin < dsafe - distance_tol_m:
         msg += (f"; drones {names[i0]} and {names[j0]} {dmin:.3f} m apart at {t_d:.2f} s in the "
@@ -288,7 +298,6 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     if not run.completed:
         msg += "; the simulation blew up"
     tilt_f = float(np.degrees(np.arccos(np.clip(np.asarray(formation.rotation)[2, 2], -1, 1))))
-    weight = system.payload.mass_kg * system.gravity
     if not ok and plan.sideways_n > 0.02 * weight:
         msg += (f"; the formation is tilted {tilt_f:.2f} deg from level: its cables, turned "
                 f"level with the payload on the floor, pull the payload sideways by up to "
