@@ -240,7 +240,13 @@ def _liftoff_request(args: argparse.Namespace, system):
     from .liftoff import parse_liftoff
 
     opts = parse_liftoff(system.extra.get("liftoff"), system.source)
-    return opts if opts.enabled and not args.no_trajectory else None
+    if not opts.enabled or args.no_trajectory:
+        return None
+    from .model import check_payload_inertia
+
+    # the lift-off is validated in the simulator, which needs a rigid payload's inertia
+    check_payload_inertia(system, "the lift-off's validation (liftoff: enabled)", always=True)
+    return opts
 
 
 def failure_lines(system, mission) -> list[str]:

@@ -115,3 +115,25 @@ def test_bad_liftoff_section_is_refused_before_solving(tmp_path, capsys, section
     rc = cli.main(["solve", str(_mission(tmp_path, section)), "-o", str(out), "--quiet"])
     assert rc == 2
     assert key in capsys.readouterr().err and not out.exists()
+
+
+def test_liftoff_without_payload_inertia_is_refused_before_solving(tmp_path, capsys, monkeypatch):
+    """The lift-off is validated in the simulator: a rigid payload without ``payload.inertia``
+    is refused at once (it used to be refused after every formation had been solved)."""
+    import formation_opt._cli as solve_cli
+
+    d = yaml.safe_load(open(DATA / "rigid_plate_4.yaml"))
+    del d["payload"]["inertia"]
+    d["trajectory"]["dynamic"] = False        # (dynamic references need it too: refused first)
+    d["liftoff"] = {"enabled": True}
+    path = tmp_path / "plate.yaml"
+    path.write_text(yaml.safe_dump(d))
+
+    def no_solving(*a, **k):
+        raise AssertionError("solved before the input was refused")
+
+    monkeypatch.setattr(solve_cli, "FormationSolver", no_solving)
+    out = tmp_path / "out"
+    rc = cli.main(["solve", str(path), "-o", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "payload.inertia" in err and "lift-off" in err and not out.exists()
