@@ -11,6 +11,7 @@ bisection for monotone yes/no predicates (``bisect_largest``).
 
 from ._csv import format_column, write_csv_columns
 from ._errors import InputError, SolverError
+from ._interrupt import check_interrupt, interruptible
 from ._io import (
     atomic_savefig,
     atomic_write,
@@ -50,5 +51,5 @@ __all__ = [
     "OutputSet", "PublishResult", "check_output_file", "check_distinct_outputs", "folder_lock",
     "set_lock", "read_manifest", "recover_output_set", "verify_output_set", "Progress",
     "format_duration", "note",
-    "bisect_largest", "format_column", "write_csv_columns",
+    "bisect_largest", "format_column", "write_csv_columns", "interruptible", "check_interrupt",
 ]

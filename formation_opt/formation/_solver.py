@@ -13,7 +13,17 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..core import IPOPT_STATUS, SQP_STATUS, InputError, Progress, Status, map_status, note
+from ..core import (
+    IPOPT_STATUS,
+    SQP_STATUS,
+    InputError,
+    Progress,
+    Status,
+    check_interrupt,
+    interruptible,
+    map_status,
+    note,
+)
 from ..model import (
     System,
     attachment_points,
@@ -170,6 +180,7 @@ class FormationSolver(StartsMixin, RowsMixin):
 
     def _call(self, solver, name: str, x0, par, lam_g, lam_x, origin: str) -> _Attempt:
         sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
+        check_interrupt()   # (a Ctrl-C stops the solve inside CasADi without raising)
         return self._attempt(raw_answer(sol, solver.stats(), name), par, origin, x0)
 
     def _attempt(self, raw: dict, par, origin: str, x0=None) -> _Attempt:
@@ -312,9 +323,10 @@ class FormationSolver(StartsMixin, RowsMixin):
             self.on_solve = prog.update
             self._progress = prog
         try:
-            return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
-                                    previous_positions_m=previous_positions_m, refresh=refresh,
-                                    motion=motion)
+            with interruptible():
+                return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
+                                        previous_positions_m=previous_positions_m,
+                                        refresh=refresh, motion=motion)
         finally:
             self._deadline = None
             if prog is not None:
