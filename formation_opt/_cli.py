@@ -90,7 +90,7 @@ def run_solve(args: argparse.Namespace) -> int:
         n_wp = len(system.waypoints)
         total = options.starts_for(system.n) + (n_wp - 1) * (1 + refresh) + audit * n_wp
         with Progress("solve: formations", total, enabled=not quiet) as prog:
-            solver.on_solve = prog.update
+            solver.on_solve, solver.on_plan = prog.update, prog.extend
             mission = solve_mission(system, solver=solver, audit_starts=audit)
         if plot:   # drawn on the other core while the trajectory is computed
             stage_formations_figure(system, mission, out)
@@ -99,7 +99,7 @@ def run_solve(args: argparse.Namespace) -> int:
         if mission.success and topts is not None:
             est = planned_solves(topts, n_wp - 1)
             with Progress("solve: trajectory", est, enabled=not quiet) as prog:
-                solver.on_solve = prog.update
+                solver.on_solve, solver.on_plan = prog.update, prog.extend
                 traj_report = write_trajectories(system, mission, out, solver=solver, plot=plot)
             if traj_report.replaced_waypoints:
                 # the trajectory flies through formations that replaced the mission's at some
@@ -108,7 +108,7 @@ def run_solve(args: argparse.Namespace) -> int:
                 if plot:
                     out.wait()     # the first formations.png is drawn before it is replaced
                     stage_formations_figure(system, mission, out)
-        solver.on_solve = None
+        solver.on_solve = solver.on_plan = None
         if traj_report is not None:
             extra["trajectory"] = traj_report.to_dict()
         if lift is not None and traj_report is not None and traj_report.success:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import formation_opt as fo
+from conftest import ring_team_data
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 
@@ -242,3 +243,15 @@ def test_continuation_answer_is_verified_against_all_pairs():
     assert r.cost_w <= direct.cost_w * (1 + 1e-3)
     with pytest.raises(fo.InputError):
         fo.SolverOptions(continuation=1.0)
+
+
+def test_growth_rounds_extend_the_progress_plan():
+    """A growth round's re-solves are announced through ``on_plan`` (the CLI's progress total
+    grows with them: it used to print "N solves (about M planned)" for the rest of the run)."""
+    system = fo.system_from_dict(ring_team_data(20), source="ring20.yaml")
+    sol = fo.FormationSolver(system, fo.SolverOptions(seed=0))
+    runs, plan = [], [4]
+    sol.on_solve = lambda: runs.append(1)
+    sol.on_plan = plan.append
+    assert sol.solve(np.array([0.0, 0.0, 1.5]), starts=4).success
+    assert len(plan) > 1 and sum(plan) == len(runs)      # (4 starts, then 2 re-solves)

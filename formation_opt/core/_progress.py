@@ -103,6 +103,15 @@ class Progress:
         rate = (now - self._t_first) / (new - self._first_k)
         return (now - self.t0) + rate * max(self.total - self.done, 0)
 
+    def extend(self, k: int) -> None:
+        """``k`` more items were planned (re-solves of growth rounds; negative: fewer)."""
+        if self.total is None:
+            return
+        self.total += int(k)
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.refresh()
+
     def update(self, k: int = 1, failed: int = 0) -> None:
         """``k`` more items are finished, ``failed`` of them unsuccessfully."""
         self.done += k

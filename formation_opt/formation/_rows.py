@@ -121,11 +121,13 @@ class RowsMixin:
                 self.safe_pairs |= new
             self.clearance_pairs |= new_clr
             old_nlp, self.nlp = self.nlp, self._build()
-            if self._progress is not None and self._progress.total is not None:
-                self._progress.total += len(redo)      # the re-solves of this growth round
+            if self.on_plan is not None:
+                self.on_plan(len(redo))      # the re-solves of this growth round
             for k in sorted(redo, key=lambda k: attempts[k].cost):   # cheapest first
                 a = attempts[k]
                 if a.cost > self._prune_bound(attempts):  # a re-solve this round beat it
+                    if self.on_plan is not None:
+                        self.on_plan(-1)
                     continue
                 b = None
                 if not large:

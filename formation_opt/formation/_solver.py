@@ -77,6 +77,7 @@ class FormationSolver(StartsMixin, RowsMixin):
                              key="options")
         self._pool = None     # process pool of the multistart (options.workers > 1)
         self.on_solve = None  # optional callable, called after every IPOPT run (progress)
+        self.on_plan = None   # optional callable(k): k more IPOPT runs planned (growth rounds)
         self.system = system
         self.options = options or SolverOptions()
         self.problem = FormationProblem.from_system(system)
@@ -89,7 +90,6 @@ class FormationSolver(StartsMixin, RowsMixin):
         self._spreads: dict = {}   # deterministic spread starts per payload rotation (_spreads_at)
         self._deadline: float | None = None   # perf_counter() end of the current solve's budget
         self._limits: list[str] = []          # limits the current solve ran into (its message)
-        self._progress: Progress | None = None  # the progress report of the current solve
         t_build = time.perf_counter()
         if self._announce():
             note(f"formation: {system.n} drones: preparing the spread starts and the NLP ...")
@@ -320,8 +320,7 @@ class FormationSolver(StartsMixin, RowsMixin):
             k = o.starts_for(self.system.n) if starts is None else int(starts)
             prog = Progress(f"formation ({self.system.n} drones)", k if warm is None else None,
                             unit="IPOPT runs")
-            self.on_solve = prog.update
-            self._progress = prog
+            self.on_solve, self.on_plan = prog.update, prog.extend
         try:
             with interruptible():
                 return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
@@ -331,8 +330,7 @@ class FormationSolver(StartsMixin, RowsMixin):
             self._deadline = None
             if prog is not None:
                 prog.close()
-                self.on_solve = None
-                self._progress = None
+                self.on_solve = self.on_plan = None
 
     def _solve_once(self, position_m, rotation=None, *, warm=None, starts=None, rng=None,
                     previous_positions_m=None, refresh=None, motion=None) -> FormationResult:
@@ -410,13 +408,13 @@ class FormationSolver(StartsMixin, RowsMixin):
         solve at the full ones from its answer (None: off, or the scaled solve failed)."""
         if self._relaxed is None:
             return None
-        self._relaxed.on_solve = self.on_solve
+        self._relaxed.on_solve, self._relaxed.on_plan = self.on_solve, self.on_plan
         self._relaxed._deadline = self._deadline
         self._relaxed._limits = self._limits
         try:
             r = self._relaxed._solve_once(pos, R, starts=starts, rng=rng, motion=motion)
         finally:
-            self._relaxed.on_solve = None
+            self._relaxed.on_solve = self._relaxed.on_plan = None
             self._relaxed._deadline = None
         if not r.success:
             return None
