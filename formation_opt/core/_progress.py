@@ -104,7 +104,7 @@ class Progress:
         return (now - self.t0) + rate * max(self.total - self.done, 0)
 
     def extend(self, k: int) -> None:
-        """``k`` more items were planned (re-solves of growth rounds; negative: fewer)."""
+        """``k`` more items were planned (re-solves of growth rounds): the total grows."""
         if self.total is None:
             return
         self.total += int(k)

@@ -79,11 +79,8 @@ class RowsMixin:
             return
         for rnd in range(max_rounds + 1):
             redo, new, new_clr, close = [], set(), set(), {}
-            bound = self._prune_bound(attempts)
             for k, a in enumerate(attempts):
-                if a.physics is None or a.cost > bound:
-                    # (costlier than a verified candidate already: the rows it broke raise its
-                    # local minimum, so solving it again would not change the answer)
+                if a.physics is None:
                     continue
                 add, add_clr = set(), set()
                 if self.safe_pairs is not None and "safe_distance" in a.verification.failed:
@@ -123,12 +120,8 @@ class RowsMixin:
             old_nlp, self.nlp = self.nlp, self._build()
             if self.on_plan is not None:
                 self.on_plan(len(redo))      # the re-solves of this growth round
-            for k in sorted(redo, key=lambda k: attempts[k].cost):   # cheapest first
+            for k in redo:
                 a = attempts[k]
-                if a.cost > self._prune_bound(attempts):  # a re-solve this round beat it
-                    if self.on_plan is not None:
-                        self.on_plan(-1)
-                    continue
                 b = None
                 if not large:
                     b = self._run("cold", a.x, par, origin=a.origin)
@@ -142,14 +135,6 @@ class RowsMixin:
                 if a.x0 is not None:     # its own start stays its start
                     b.x0 = a.x0
                 attempts[k] = b
-
-    def _prune_bound(self, attempts) -> float:
-        """The cost above which a candidate that broke a row is not solved again: the best
-        verified candidate's, past the band of equally good ones (inf when none is verified)."""
-        good = [a.cost for a in attempts if a.good]
-        if not good:
-            return np.inf
-        return min(good) * (1 + self.options.same_cost_rtol) + 1e-12
 
     def _closest_ratio(self, positions_m, pairs) -> float:
         """Smallest ``|q_i - q_j| / d_ij`` over ``pairs`` (1 when there are none)."""
@@ -171,11 +156,9 @@ class RowsMixin:
         if self.system.constraints.cable_clearance_m <= 0 and not np.any(self.system.rotor_radii_m):
             return False
         new: set = set()
-        bound = self._prune_bound(attempts)
         for a in attempts:
-            if (a.physics is None or a.cost > bound
-                    or "cable_clearance" not in a.verification.failed):
-                continue   # (costlier than a verified candidate: its rows would not matter)
+            if a.physics is None or "cable_clearance" not in a.verification.failed:
+                continue
             table = clearances(self.system, pos, R, a.physics.positions_m)
             new |= close_pairs(table) - self.clearance_pairs
         if not new or len(self.clearance_pairs) >= max_pairs:
