@@ -29,6 +29,9 @@ def _add_solve(sub) -> None:
     p.add_argument("--audit", type=int, default=0, metavar="N",
                    help="also solve each waypoint from N cold random starts and report whether "
                         "the mission's answer matches the best of them")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes solving the starts of a multistart (0: every core; default 1); "
+                        "the same answers for any number, worth it for large teams")
     p.add_argument("--no-plot", action="store_true", help="skip the figure")
     p.add_argument("--no-trajectory", action="store_true",
                    help="only formations: skip the reference trajectories between waypoints")

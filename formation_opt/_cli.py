@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 
 from .core import InputError, OutputSet, Progress, atomic_write_json, atomic_write_text, note
@@ -36,6 +37,7 @@ MAX_STARTS = 10_000
 MAX_AUDIT = 10_000
 MAX_REFRESH = 1_000
 MAX_SEED = 2 ** 32 - 1
+MAX_WORKERS = 1_024
 
 
 def default_mission() -> Path:
@@ -59,6 +61,7 @@ def run_solve(args: argparse.Namespace) -> int:
     audit = check_count(args.audit, "--audit", 0, MAX_AUDIT)
     refresh = check_count(args.refresh, "--refresh", 0, MAX_REFRESH)
     seed = check_count(args.seed, "--seed", 0, MAX_SEED)
+    workers = check_count(args.workers, "--workers", 0, MAX_WORKERS)
     quiet = bool(args.quiet)
     plot = not args.no_plot
     system = load_system(path, require_mission=True)
@@ -77,7 +80,7 @@ def run_solve(args: argparse.Namespace) -> int:
             raise InputError("nothing to simulate without a trajectory", key="--simulate")
         check_payload_inertia(system, "the simulation (--simulate)", always=True)
     with OutputSet(args.outdir, "-o/--outdir", command="solve",
-                   inputs=[(path, "the mission file")]) as out:
+                   inputs=[(path, "the mission file")]) as out, ExitStack() as stack:
         if topts is not None:
             out.check_targets(list(FORMATION_FILES) + planned_files(system, topts)
                               + (["liftoff.json"] if lift is not None else []))
@@ -85,8 +88,9 @@ def run_solve(args: argparse.Namespace) -> int:
             out.check_targets(FORMATION_FILES)
         if out.recovered and not quiet:
             note(f"solve: {out.outdir}: {out.recovered}")
-        options = SolverOptions(starts=starts, refresh_starts=refresh, seed=seed, progress=not quiet)
-        solver = FormationSolver(system, options)
+        options = SolverOptions(starts=starts, refresh_starts=refresh, seed=seed, workers=workers,
+                                progress=not quiet)
+        solver = stack.enter_context(FormationSolver(system, options))  # (closes a pool)
         n_wp = len(system.waypoints)
         total = options.starts_for(system.n) + (n_wp - 1) * (1 + refresh) + audit * n_wp
         with Progress("solve: formations", total, enabled=not quiet) as prog:

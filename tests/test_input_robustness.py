@@ -197,7 +197,8 @@ def test_the_top_of_the_thrust_range_still_solves():
 
 # ----------------------------------------------------------------- 10. bounded, reported work
 @pytest.mark.parametrize("argv", [["--audit", "1000000000000"], ["--starts", "1000000"],
-                                  ["--refresh", "100000"], ["--starts", "0"]])
+                                  ["--refresh", "100000"], ["--starts", "0"],
+                                  ["--workers", "-1"]])
 def test_counts_are_bounded(tmp_path, capsys, argv):
     assert cli.main(["solve", "-o", str(tmp_path / "o"), "--quiet", *argv]) == 2
     err = capsys.readouterr().err

@@ -255,3 +255,23 @@ def test_growth_rounds_extend_the_progress_plan():
     sol.on_plan = plan.append
     assert sol.solve(np.array([0.0, 0.0, 1.5]), starts=4).success
     assert len(plan) > 1 and sum(plan) == len(runs)      # (4 starts, then 2 re-solves)
+
+
+def test_solve_workers_option_writes_the_same_formations(tmp_path):
+    """``formation-opt solve --workers 2`` (the multistart on a process pool) writes the same
+    formations.csv, byte for byte, as the default single process."""
+    import yaml
+
+    import cli
+
+    d = ring_team_data(14)
+    d["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.5]}]}
+    path = tmp_path / "ring14.yaml"
+    path.write_text(yaml.safe_dump(d))
+    files = {}
+    for w in ("1", "2"):
+        out = tmp_path / f"w{w}"
+        assert cli.main(["solve", str(path), "-o", str(out), "--quiet", "--no-plot",
+                         "--no-trajectory", "--starts", "8", "--workers", w]) == 0
+        files[w] = (out / "formations.csv").read_bytes()
+    assert files["1"] == files["2"]
