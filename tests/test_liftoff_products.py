@@ -171,3 +171,25 @@ def test_stacked_team_without_a_spread_fails_naming_the_pair(tmp_path, capsys, m
     info = json.loads((out / "liftoff.json").read_text())
     assert not info["success"] and not info["liftoff"]["distance_ok"]
     assert info["liftoff"]["min_distance_m"] == pytest.approx(0.3464, abs=1e-4)
+
+
+def test_liftoff_without_payload_inertia_is_refused_before_solving(tmp_path, capsys, monkeypatch):
+    """The lift-off is validated in the simulator: a rigid payload without ``payload.inertia``
+    is refused at once (it used to be refused after every formation had been solved)."""
+    import formation_opt._cli as solve_cli
+
+    d = yaml.safe_load(open(DATA / "rigid_plate_4.yaml"))
+    del d["payload"]["inertia"]
+    d["trajectory"]["dynamic"] = False        # (dynamic references need it too: refused first)
+    d["liftoff"] = {"enabled": True}
+    path = tmp_path / "plate.yaml"
+    path.write_text(yaml.safe_dump(d))
+
+    def no_solving(*a, **k):
+        raise AssertionError("solved before the input was refused")
+
+    monkeypatch.setattr(solve_cli, "FormationSolver", no_solving)
+    out = tmp_path / "out"
+    rc = cli.main(["solve", str(path), "-o", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "payload.inertia" in err and "lift-off" in err and not out.exists()

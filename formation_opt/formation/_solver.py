@@ -13,7 +13,17 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..core import IPOPT_STATUS, SQP_STATUS, InputError, Progress, Status, map_status, note
+from ..core import (
+    IPOPT_STATUS,
+    SQP_STATUS,
+    InputError,
+    Progress,
+    Status,
+    check_interrupt,
+    interruptible,
+    map_status,
+    note,
+)
 from ..model import (
     System,
     attachment_points,
@@ -67,6 +77,7 @@ class FormationSolver(StartsMixin, RowsMixin):
                              key="options")
         self._pool = None     # process pool of the multistart (options.workers > 1)
         self.on_solve = None  # optional callable, called after every IPOPT run (progress)
+        self.on_plan = None   # optional callable(k): k more IPOPT runs planned (growth rounds)
         self.system = system
         self.options = options or SolverOptions()
         self.problem = FormationProblem.from_system(system)
@@ -79,7 +90,6 @@ class FormationSolver(StartsMixin, RowsMixin):
         self._spreads: dict = {}   # deterministic spread starts per payload rotation (_spreads_at)
         self._deadline: float | None = None   # perf_counter() end of the current solve's budget
         self._limits: list[str] = []          # limits the current solve ran into (its message)
-        self._progress: Progress | None = None  # the progress report of the current solve
         t_build = time.perf_counter()
         if self._announce():
             note(f"formation: {system.n} drones: preparing the spread starts and the NLP ...")
@@ -170,6 +180,7 @@ class FormationSolver(StartsMixin, RowsMixin):
 
     def _call(self, solver, name: str, x0, par, lam_g, lam_x, origin: str) -> _Attempt:
         sol = solver(**self._solver_kw(x0, par, lam_g, lam_x))
+        check_interrupt()   # (a Ctrl-C stops the solve inside CasADi without raising)
         return self._attempt(raw_answer(sol, solver.stats(), name), par, origin, x0)
 
     def _attempt(self, raw: dict, par, origin: str, x0=None) -> _Attempt:
@@ -309,18 +320,17 @@ class FormationSolver(StartsMixin, RowsMixin):
             k = o.starts_for(self.system.n) if starts is None else int(starts)
             prog = Progress(f"formation ({self.system.n} drones)", k if warm is None else None,
                             unit="IPOPT runs")
-            self.on_solve = prog.update
-            self._progress = prog
+            self.on_solve, self.on_plan = prog.update, prog.extend
         try:
-            return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
-                                    previous_positions_m=previous_positions_m, refresh=refresh,
-                                    motion=motion)
+            with interruptible():
+                return self._solve_once(position_m, rotation, warm=warm, starts=starts, rng=rng,
+                                        previous_positions_m=previous_positions_m,
+                                        refresh=refresh, motion=motion)
         finally:
             self._deadline = None
             if prog is not None:
                 prog.close()
-                self.on_solve = None
-                self._progress = None
+                self.on_solve = self.on_plan = None
 
     def _solve_once(self, position_m, rotation=None, *, warm=None, starts=None, rng=None,
                     previous_positions_m=None, refresh=None, motion=None) -> FormationResult:
@@ -398,13 +408,13 @@ class FormationSolver(StartsMixin, RowsMixin):
         solve at the full ones from its answer (None: off, or the scaled solve failed)."""
         if self._relaxed is None:
             return None
-        self._relaxed.on_solve = self.on_solve
+        self._relaxed.on_solve, self._relaxed.on_plan = self.on_solve, self.on_plan
         self._relaxed._deadline = self._deadline
         self._relaxed._limits = self._limits
         try:
             r = self._relaxed._solve_once(pos, R, starts=starts, rng=rng, motion=motion)
         finally:
-            self._relaxed.on_solve = None
+            self._relaxed.on_solve = self._relaxed.on_plan = None
             self._relaxed._deadline = None
         if not r.success:
             return None
