@@ -28,7 +28,7 @@ from ..core import atomic_write_csv, atomic_write_json
 from ..model import System
 from ._options import LiftoffOptions
 from ._plan import LiftPlan, plan_liftoff, plan_setdown
-from ._validate import validate
+from ._validate import DISTANCE_TOL_M, validate
 
 LIFTOFF_JSON = "liftoff.json"
 PHASES = ("liftoff", "mission", "setdown")
@@ -37,7 +37,7 @@ PHASES = ("liftoff", "mission", "setdown")
 def _marks(plan: LiftPlan) -> np.ndarray:
     """Phase boundaries of every drone (every drone and reference is at rest there)."""
     t0, t1 = float(plan.t_s[0]), float(plan.t_s[-1])
-    marks = [t0, t1, *plan.lift_s, *np.ravel(plan.turn_s)]
+    marks = [t0, t1, *plan.lift_s, *np.ravel(plan.turn_s), *plan.stages_s]
     return np.unique(np.clip(np.round(np.asarray(marks, float), 9), t0, t1))
 
 
@@ -109,7 +109,14 @@ def _report_dict(rep) -> dict:
             "excess_impulse_n_s": rep.excess_impulse_n_s, "swing_m": rep.swing_m,
             "tilt_deg": rep.tilt_deg, "order_ok": rep.order_ok, "taut_s": rep.taut_s,
             "planned_taut_s": rep.planned_taut_s, "floor_s": rep.liftoff_s,
-            "final_error_m": rep.final_error_m, "late_s": rep.late_s}
+            "final_error_m": rep.final_error_m, "late_s": rep.late_s,
+            "min_distance_m": rep.min_distance_m, "safe_distance_m": rep.safe_distance_m,
+            "min_distance_pair": list(rep.min_distance_pair),
+            "min_distance_t_s": rep.min_distance_t_s,
+            "sim_min_distance_m": rep.sim_min_distance_m,
+            "sim_min_distance_pair": list(rep.sim_min_distance_pair),
+            "sim_min_distance_t_s": rep.sim_min_distance_t_s, "distance_ok": rep.distance_ok,
+            "tracking_m": rep.tracking_m}
 
 
 def _frame_rows(t_s: np.ndarray, names, polys: list, phase: str):
@@ -200,7 +207,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
 
     done = {}
     for kind, planner, f, w, yaw in phases:
-        plan = planner(system, f.positions_m, f.references_m, w.position_m, w.rotation, **kw)
+        plan = planner(system, f.positions_m, f.references_m, w.position_m, w.rotation,
+                       tensions_n=f.tensions_n, **kw)
         polys = to_pieces(plan, yaw, opts.knot_s)
         flown = _sampled(plan, polys)
         fit = float(np.abs(flown.position_m - plan.position_m).max())
@@ -264,7 +272,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
         "slack_allowed_s": [[0.0, float(lo_plan.lift_s[0])]],
         "rest_s": [float(x) for x in _marks(lo_plan)],
         "options": dataclasses.asdict(opts),
-        "liftoff": {**_report_dict(lo[3]), "fit_error_m": lo[4]},
+        "liftoff": {**_report_dict(lo[3]), "fit_error_m": lo[4],
+                    "floor_spread_m": lo_plan.spread_m},
     }
     if end is not None:
         sd_plan = end[0]
@@ -274,7 +283,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
                        "payload_quat": sd_plan.ground_quat.tolist()}
         info["slack_allowed_s"].append([t_end + float(sd_plan.lift_s[1]), None])   # to the end
         info["rest_s"] += [t_end + float(x) for x in _marks(sd_plan)]
-        info["setdown"] = {**_report_dict(end[3]), "fit_error_m": end[4]}
+        info["setdown"] = {**_report_dict(end[3]), "fit_error_m": end[4],
+                           "floor_spread_m": end[0].spread_m}
     info["files"] = ["trajectory.csv", "payload_trajectory.csv", *written_cs, LIFTOFF_JSON]
     info["success"] = bool(lo[3].success and (end is None or end[3].success))
     atomic_write_json(folder / LIFTOFF_JSON, info)
@@ -288,6 +298,20 @@ def _cs_path(folder: Path, name: str) -> Path | None:
     return p if p.is_file() else None
 
 
+def _closest(r: dict) -> str:
+    """The closest pair of a phase: planned, or simulated when only the simulation failed."""
+    if len(set(r["min_distance_pair"])) < 2:
+        return "one drone"
+    planned_ok = r["min_distance_m"] >= r["safe_distance_m"] - DISTANCE_TOL_M
+    if r["distance_ok"] or not planned_ok:
+        return (f"closest drones {' and '.join(r['min_distance_pair'])} "
+                f"{r['min_distance_m']:.3f} m (safe {r['safe_distance_m']:g} m)"
+                f"{'' if r['distance_ok'] else ' TOO CLOSE'}")
+    return (f"closest drones {' and '.join(r['min_distance_pair'])} {r['min_distance_m']:.3f} m "
+            f"planned (safe {r['safe_distance_m']:g} m), simulated "
+            f"{' and '.join(r['sim_min_distance_pair'])} {r['sim_min_distance_m']:.3f} m TOO CLOSE")
+
+
 def report_line(info: dict) -> str:
     """One terminal line per phase: peak tension against the formation's, swing, verdict."""
     lines = []
@@ -299,5 +323,5 @@ def report_line(info: dict) -> str:
                      f"{r['peak_tension_n']:.3g} N = {r['peak_ratio_of_max']:.2f} x the "
                      f"formation's largest, payload swing {1e3 * r['swing_m']:.1f} mm, tilt "
                      f"{r['tilt_deg']:.2f} deg, cables in turn: "
-                     f"{'yes' if r['order_ok'] else 'NO'}")
+                     f"{'yes' if r['order_ok'] else 'NO'}, {_closest(r)}")
     return "\n".join(lines)
