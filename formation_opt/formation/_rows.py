@@ -118,8 +118,8 @@ class RowsMixin:
                 self.safe_pairs |= new
             self.clearance_pairs |= new_clr
             old_nlp, self.nlp = self.nlp, self._build()
-            if self._progress is not None and self._progress.total is not None:
-                self._progress.total += len(redo)      # the re-solves of this growth round
+            if self.on_plan is not None:
+                self.on_plan(len(redo))      # the re-solves of this growth round
             for k in redo:
                 a = attempts[k]
                 b = None
