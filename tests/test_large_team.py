@@ -257,12 +257,22 @@ def test_growth_rounds_extend_the_progress_plan():
     assert len(plan) > 1 and sum(plan) == len(runs)      # (4 starts, then 2 re-solves)
 
 
-def test_solve_workers_option_writes_the_same_formations(tmp_path):
+def test_solve_workers_option_writes_the_same_formations(tmp_path, monkeypatch):
     """``formation-opt solve --workers 2`` (the multistart on a process pool) writes the same
-    formations.csv, byte for byte, as the default single process."""
+    formations.csv, byte for byte, as the default single process, and really ran the pool."""
     import yaml
 
     import cli
+    from formation_opt.formation import _solver
+
+    pools = []
+
+    class Counted(_solver.StartPool):
+        def map(self, key, x0s, par):
+            pools.append((self.workers, len(x0s)))
+            return super().map(key, x0s, par)
+
+    monkeypatch.setattr(_solver, "StartPool", Counted)
 
     d = ring_team_data(14)
     d["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.5]}]}
@@ -274,4 +284,5 @@ def test_solve_workers_option_writes_the_same_formations(tmp_path):
         assert cli.main(["solve", str(path), "-o", str(out), "--quiet", "--no-plot",
                          "--no-trajectory", "--starts", "8", "--workers", w]) == 0
         files[w] = (out / "formations.csv").read_bytes()
+        assert pools == ([] if w == "1" else [(2, 8)])     # the 8 starts on 2 processes
     assert files["1"] == files["2"]

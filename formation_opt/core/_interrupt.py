@@ -49,6 +49,6 @@ def check_interrupt() -> None:
     """Raise ``KeyboardInterrupt`` if a Ctrl-C arrived (and was swallowed by a solver) since the
     enclosing :func:`interruptible` block began."""
     global _pending
-    if _pending:
-        _pending = False
+    if _pending and threading.current_thread() is threading.main_thread():
+        _pending = False      # (a solve in another thread never takes the main thread's)
         raise KeyboardInterrupt

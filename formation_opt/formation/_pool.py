@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -27,6 +28,9 @@ _WORKER: dict = {}
 def _init(problem, options, key) -> None:
     from ._nlp import build_nlp
 
+    # Ctrl-C is the parent's to handle: it stops the pool (StartPool.abort); a worker that
+    # took it itself printed a traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER.clear()
     # the NLP of the row set at start-up is built right away, in every worker
     _WORKER.update(problem=problem, options=options,
@@ -73,14 +77,28 @@ class StartPool:
 
     def map(self, key, x0s, par) -> list[dict]:
         """IPOPT's raw answers for the starts ``x0s`` (in order)."""
-        futs = [self._ex.submit(_solve, key, np.asarray(x0, float), np.asarray(par, float))
-                for x0 in x0s]
-        return [f.result() for f in futs]
+        return self._results([self._ex.submit(_solve, key, np.asarray(x0, float),
+                                              np.asarray(par, float)) for x0 in x0s])
 
     def spreads(self, pos, R, slopes, pairs) -> list[np.ndarray]:
         """Spread starts (``_spread.spread_start``) from the initial slopes ``slopes``."""
-        futs = [self._ex.submit(_spread, pos, R, h0, pairs) for h0 in slopes]
-        return [f.result() for f in futs]
+        return self._results([self._ex.submit(_spread, pos, R, h0, pairs) for h0 in slopes])
+
+    def _results(self, futs) -> list:
+        try:
+            return [f.result() for f in futs]
+        except KeyboardInterrupt:
+            self.abort()      # the starts still running could take minutes at n = 100
+            raise
+
+    def abort(self) -> None:
+        """Stop the workers now, without waiting for the starts they are solving."""
+        procs = list((getattr(self._ex, "_processes", None) or {}).values())
+        self._ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.join(timeout=5)
 
     def close(self) -> None:
         self._ex.shutdown(wait=True, cancel_futures=True)

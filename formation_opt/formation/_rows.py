@@ -131,6 +131,8 @@ class RowsMixin:
                 # from its own start, with the rows, when that failed (where it stopped can be
                 # degenerate for the new rows, e.g. a drone exactly on another cable)
                 if (b is None or not b.status.success) and a.x0 is not None:
+                    if b is not None and self.on_plan is not None:
+                        self.on_plan(1)      # a second run for this candidate
                     b = self._run("cold", a.x0, par, origin=a.origin)
                 if a.x0 is not None:     # its own start stays its start
                     b.x0 = a.x0

@@ -233,17 +233,20 @@ class FormationSolver(StartsMixin, RowsMixin):
             self._pool = StartPool(self.problem, self.options, w, self._rows_key())
         return self._pool
 
-    def close(self) -> None:
-        """Stop the process pool of the multistart, if one was started."""
+    def close(self, abort: bool = False) -> None:
+        """Stop the process pool of the multistart, if one was started (``abort``: without
+        waiting for the starts it is solving)."""
         if getattr(self, "_pool", None) is not None:
-            self._pool.close()
+            self._pool.abort() if abort else self._pool.close()
             self._pool = None
+        if getattr(self, "_relaxed", None) is not None:
+            self._relaxed.close(abort)
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        self.close(abort=exc_type is not None and issubclass(exc_type, KeyboardInterrupt))
 
     def __del__(self):
         try:
