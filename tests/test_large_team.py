@@ -286,3 +286,37 @@ def test_solve_workers_option_writes_the_same_formations(tmp_path, monkeypatch):
         files[w] = (out / "formations.csv").read_bytes()
         assert pools == ([] if w == "1" else [(2, 8)])     # the 8 starts on 2 processes
     assert files["1"] == files["2"]
+
+
+def test_growth_round_re_solves_an_attempt_made_before_a_rebuild(monkeypatch):
+    """An attempt solved before the NLP was rebuilt (a warm start, then the multistart's
+    ``_cover_starts`` added rows) carries the multipliers of the smaller NLP; its warm re-solve
+    in a growth round indexed them with the new rows' layout: IndexError at the 100-drone ring
+    in a trajectory's continuation solve. The re-solve now maps them from its own NLP."""
+    from formation_opt.formation import _rows
+
+    d = ring_team_data(14)
+    d["constraints"]["cable_clearance"] = 0.0
+    system = fo.system_from_dict(d, source="ring14.yaml")
+    sol = fo.FormationSolver(system, fo.SolverOptions(seed=0, progress=False))
+    pos, R = np.array([0.0, 0.0, 1.5]), np.eye(3)
+    par = sol.problem.parameter(pos, R)
+    r = sol.solve(pos, R)
+    q = r.positions_m
+    dmat = system.constraints.safe_distance_m
+    full = sorted(sol.safe_pairs)
+    ratio = {p: np.linalg.norm(q[p[0]] - q[p[1]]) / dmat[p] for p in full}
+    left_out = set(sorted(p for p in full if ratio[p] < 1 + 1e-6)[:3])   # three binding pairs
+    far = {p for p in full if ratio[p] > 1.5}
+    sol.set_safe_pairs(set(full) - left_out - far)
+    a = sol._run("cold", r.x, par, origin="warm")        # breaks the left-out pairs
+    assert "safe_distance" in a.verification.failed
+    sol.set_safe_pairs(set(full) - left_out)             # a rebuild with more rows
+    monkeypatch.setattr(_rows, "WARM_REGROW_RATIO", 0.0)  # the warm re-solve, whatever the depth
+    attempts = [a]
+    sol._complete_safe_pairs(attempts, par, pos, R)
+    b = attempts[0]
+    assert b.status.success
+    qb = b.x[:3 * system.n].reshape(-1, 3)
+    i, j = np.triu_indices(system.n, 1)
+    assert np.min(np.linalg.norm(qb[i] - qb[j], axis=1) - dmat[i, j]) > -1e-6   # every pair

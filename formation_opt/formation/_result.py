@@ -119,6 +119,7 @@ class _Attempt:
     physics: _Physics | None = None
     x0: np.ndarray | None = None   # the initial point of the IPOPT run (growth re-solves)
     solver: str = "ipopt"          # "sqpmethod" when the SQP pass produced it
+    nlp: object = None             # the CompiledNLP whose rows lam_g belongs to
 
     @property
     def good(self) -> bool:

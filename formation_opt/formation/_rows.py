@@ -32,6 +32,8 @@ def carry_multipliers(old_nlp, new_nlp, lam_g: np.ndarray) -> np.ndarray:
                 seen[d] = seen.get(d, -1) + 1
                 yield (g.name, d, seen[d]), g.rows.start + k
 
+    if np.size(lam_g) != old_nlp.lbg.size:
+        raise ValueError(f"lam_g has {np.size(lam_g)} rows, old_nlp {old_nlp.lbg.size}")
     where = dict(keys(old_nlp))
     out = np.zeros(new_nlp.lbg.size)
     for key, row in keys(new_nlp):
@@ -126,7 +128,10 @@ class RowsMixin:
                 if not large:
                     b = self._run("cold", a.x, par, origin=a.origin)
                 elif close[k] >= WARM_REGROW_RATIO or a.x0 is None:
-                    b = self._run("warm", a.x, par, carry_multipliers(old_nlp, self.nlp, a.lam_g),
+                    # (its multipliers belong to the NLP it was solved with: an attempt made
+                    # before a rebuild, e.g. the warm start before _cover_starts, has fewer rows)
+                    b = self._run("warm", a.x, par,
+                                  carry_multipliers(a.nlp or old_nlp, self.nlp, a.lam_g),
                                   a.lam_x, origin=a.origin)
                 # from its own start, with the rows, when that failed (where it stopped can be
                 # degenerate for the new rows, e.g. a drone exactly on another cable)

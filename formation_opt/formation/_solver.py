@@ -195,7 +195,7 @@ class FormationSolver(StartsMixin, RowsMixin):
         att = _Attempt(x=raw["x"], lam_g=raw["lam_g"], lam_x=raw["lam_x"], cost=raw["f"],
                        status=status, backend_status=backend, iterations=raw["iter_count"],
                        verification=None, origin=origin, solver=solver,
-                       x0=None if x0 is None else np.asarray(x0, float))
+                       x0=None if x0 is None else np.asarray(x0, float), nlp=self.nlp)
         if status.success:
             att.physics = self._physics(att.x, par)
             att.verification = att.physics.verification
