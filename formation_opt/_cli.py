@@ -120,8 +120,9 @@ def run_solve(args: argparse.Namespace) -> int:
 
             extra["liftoff"] = add_to_outputs(system, mission, out.staging, lift)
             out.stage("liftoff.json")
-        margins = margin_summary(system, mission,
-                                 traj_report.thrust_fraction if traj_report is not None else None)
+        # (a rejected trajectory is not flown: its thrusts are not the mission's margins)
+        margins = margin_summary(system, mission, traj_report.thrust_fraction
+                                 if traj_report is not None and traj_report.success else None)
         extra["thrust_margins"] = margins
         flown = traj_report.waypoint_times_s if traj_report is not None and \
             len(traj_report.waypoint_times_s) == len(system.waypoints) else None

@@ -212,3 +212,28 @@ def test_clearance_rows_re_solve_only_the_candidates_that_broke_them():
     full.nlp = full._build()
     ref = full.solve(centre)
     assert ref.success and r.cost_w == pytest.approx(ref.cost_w, rel=1e-9)
+
+
+def test_a_rejected_trajectory_does_not_count_in_the_thrust_margins(tmp_path):
+    """Only the flown plan counts: a NOT FLYABLE trajectory (here the plate's waypoints 1 -> 2
+    without continuation, which breaks the cable lengths) goes to rejected/, and its thrusts
+    used to be reported as the drones' worst (a 30-drone ring: "d12 100 %", formations 35 %)."""
+    import pandas as pd
+
+    d = yaml.safe_load(open(DATA / "rigid_plate_4.yaml"))
+    d["mission"]["waypoints"] = d["mission"]["waypoints"][1:3]
+    d["trajectory"] = {"intermediate": 0, "cable_tol": 0.002}
+    f = tmp_path / "plate.yaml"
+    f.write_text(yaml.safe_dump(d))
+    out = tmp_path / "o"
+    assert cli.main(["solve", str(f), "-o", str(out), "--quiet", "--no-plot"]) == 1
+    assert (out / "rejected" / "trajectory.csv").exists()
+    tm = json.loads((out / "summary.json").read_text())["thrust_margins"]
+    assert tm["trajectory"] == {}
+    df = pd.read_csv(out / "formations.csv")
+    fmax = {n: float(np.max(np.linalg.norm(g[["thrust_x", "thrust_y", "thrust_z"]].to_numpy(),
+                                           axis=1)))
+            for n, g in df.groupby("drone")}
+    max_thrust = {dr["name"]: dr["max_thrust"] for dr in d["drones"]}
+    for n, w in tm["worst_fraction"].items():
+        assert w == pytest.approx(fmax[n] / max_thrust[n], rel=1e-9)
