@@ -278,11 +278,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
     from formation_opt import InputError
+    from formation_opt.core import Terminated, handle_sigterm
 
     args = build_parser().parse_args(argv)
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.getsignal(signal.SIGTERM) if main_thread else None
     try:
+        handle_sigterm()   # SIGTERM (timeout, SLURM) stops the run cleanly, as Ctrl-C does
         return int(args.func(args))
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return 143
     except InputError as exc:
         print(f"formation-opt {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -293,6 +303,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -61,3 +61,34 @@ def test_ctrl_c_with_a_process_pool_stops_it_without_worker_tracebacks(capfd):
     finally:
         sol.close()
     assert "Traceback" not in capfd.readouterr().err
+
+
+def test_sigterm_stops_solve_and_leaves_the_folder_as_it_was(tmp_path):
+    """SIGTERM (``timeout``, SLURM's time limit) used to end the process at once: the output
+    folder kept a staging folder and the lock file. Now the run stops like Ctrl-C: exit 143,
+    "terminated", the folder exactly as before."""
+    import subprocess
+    import sys
+    import time
+
+    import yaml
+
+    from conftest import ROOT
+
+    d = ring_team_data(30)
+    d["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.5]}]}
+    mission = tmp_path / "ring30.yaml"
+    mission.write_text(yaml.safe_dump(d))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), "solve", str(mission), "-o",
+                             str(out), "--no-plot", "--quiet"], stderr=subprocess.PIPE, text=True,
+                            env=env)
+    time.sleep(3.0)                      # (a 30-drone multistart takes tens of seconds)
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 143, err[-500:]
+    assert "terminated" in err and "Traceback" not in err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]     # no staging, no lock

@@ -11,7 +11,7 @@ bisection for monotone yes/no predicates (``bisect_largest``).
 
 from ._csv import format_column, write_csv_columns
 from ._errors import InputError, SolverError
-from ._interrupt import check_interrupt, interruptible
+from ._interrupt import Terminated, check_interrupt, handle_sigterm, interruptible
 from ._io import (
     atomic_savefig,
     atomic_write,
@@ -52,4 +52,5 @@ __all__ = [
     "set_lock", "read_manifest", "recover_output_set", "verify_output_set", "Progress",
     "format_duration", "note",
     "bisect_largest", "format_column", "write_csv_columns", "interruptible", "check_interrupt",
+    "Terminated", "handle_sigterm",
 ]

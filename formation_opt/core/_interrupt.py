@@ -19,13 +19,32 @@ import signal
 import threading
 from contextlib import contextmanager
 
-_pending = False
+_pending: type | None = None     # the exception a swallowed signal is to raise
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, SLURM's time limit, ``kill``): stops the run like Ctrl-C, so that
+    its output folder is left as it was (staging removed, lock released)."""
 
 
 def _record(signum, frame):
     global _pending
-    _pending = True
+    _pending = KeyboardInterrupt
     raise KeyboardInterrupt
+
+
+def _terminate(signum, frame):
+    global _pending
+    _pending = Terminated
+    raise Terminated
+
+
+def handle_sigterm() -> None:
+    """Make SIGTERM raise :class:`Terminated` (main thread only; the command line's entry point
+    calls it). Python's default ends the process at once, leaving a staging folder and the lock
+    file behind; inside a CasADi solve it is kept for :func:`check_interrupt` like Ctrl-C."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
 
 
 @contextmanager
@@ -36,19 +55,19 @@ def interruptible():
             or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
         yield    # (not ours to change, or already installed by an enclosing block)
         return
-    _pending = False
+    _pending = None
     signal.signal(signal.SIGINT, _record)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-        _pending = False
+        _pending = None
 
 
 def check_interrupt() -> None:
     """Raise ``KeyboardInterrupt`` if a Ctrl-C arrived (and was swallowed by a solver) since the
     enclosing :func:`interruptible` block began."""
     global _pending
-    if _pending and threading.current_thread() is threading.main_thread():
-        _pending = False      # (a solve in another thread never takes the main thread's)
-        raise KeyboardInterrupt
+    if _pending is not None and threading.current_thread() is threading.main_thread():
+        exc, _pending = _pending, None   # (a solve in another thread never takes it)
+        raise exc
