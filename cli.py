@@ -29,6 +29,10 @@ def _add_solve(sub) -> None:
     p.add_argument("--audit", type=int, default=0, metavar="N",
                    help="also solve each waypoint from N cold random starts and report whether "
                         "the mission's answer matches the best of them")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="wall-time budget of each formation solve, seconds (default none): no "
+                        "new IPOPT run starts past it and each run stops at it; a solve stopped "
+                        "by it says so, and one with nothing verified is not_converged")
     p.add_argument("--workers", type=int, default=1,
                    help="processes solving the starts of a multistart (0: every core; default 1); "
                         "the same answers for any number, worth it for large teams")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from contextlib import ExitStack
 from pathlib import Path
@@ -62,6 +63,9 @@ def run_solve(args: argparse.Namespace) -> int:
     refresh = check_count(args.refresh, "--refresh", 0, MAX_REFRESH)
     seed = check_count(args.seed, "--seed", 0, MAX_SEED)
     workers = check_count(args.workers, "--workers", 0, MAX_WORKERS)
+    limit = getattr(args, "time_limit", None)
+    if limit is not None and not (math.isfinite(limit) and limit > 0):
+        raise InputError(f"expected a positive number of seconds, got {limit!r}", key="--time-limit")
     quiet = bool(args.quiet)
     plot = not args.no_plot
     system = load_system(path, require_mission=True)
@@ -89,7 +93,7 @@ def run_solve(args: argparse.Namespace) -> int:
         if out.recovered and not quiet:
             note(f"solve: {out.outdir}: {out.recovered}")
         options = SolverOptions(starts=starts, refresh_starts=refresh, seed=seed, workers=workers,
-                                progress=not quiet)
+                                time_limit_s=limit, progress=not quiet)
         solver = stack.enter_context(FormationSolver(system, options))  # (closes a pool)
         n_wp = len(system.waypoints)
         total = options.starts_for(system.n) + (n_wp - 1) * (1 + refresh) + audit * n_wp

@@ -320,3 +320,32 @@ def test_growth_round_re_solves_an_attempt_made_before_a_rebuild(monkeypatch):
     qb = b.x[:3 * system.n].reshape(-1, 3)
     i, j = np.triu_indices(system.n, 1)
     assert np.min(np.linalg.norm(qb[i] - qb[j], axis=1) - dmat[i, j]) > -1e-6   # every pair
+
+
+@pytest.mark.parametrize("bad", ["0", "-1", "nan", "inf"])
+def test_solve_time_limit_must_be_positive(tmp_path, capsys, bad):
+    import cli
+
+    assert cli.main(["solve", "-o", str(tmp_path / "o"), "--quiet", "--time-limit", bad]) == 2
+    assert "--time-limit" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_solve_time_limit_bounds_a_large_team_multistart(tmp_path):
+    """``solve --time-limit S``: the 20-drone multistart stops starting IPOPT runs after S
+    seconds; the answer is still verified, and the waypoint's message says what was cut."""
+    import json
+
+    import yaml
+
+    import cli
+
+    d = ring_team_data(20)
+    d["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.5]}]}
+    path = tmp_path / "ring20.yaml"
+    path.write_text(yaml.safe_dump(d))
+    out = tmp_path / "o"
+    assert cli.main(["solve", str(path), "-o", str(out), "--quiet", "--no-plot",
+                     "--no-trajectory", "--time-limit", "0.2"]) == 0
+    wp = json.loads((out / "summary.json").read_text())["waypoints"][0]
+    assert wp["success"] and "time limit (0.2 s) reached" in wp["message"]
+    assert wp["n_starts"] < 64                           # (64 starts without the limit)
