@@ -237,3 +237,30 @@ def test_a_rejected_trajectory_does_not_count_in_the_thrust_margins(tmp_path):
     max_thrust = {dr["name"]: dr["max_thrust"] for dr in d["drones"]}
     for n, w in tm["worst_fraction"].items():
         assert w == pytest.approx(fmax[n] / max_thrust[n], rel=1e-9)
+
+
+def test_drones_that_carry_nothing_are_warned_about(tmp_path, capsys):
+    """A drone five times as power-hungry as the others is left hanging on a slack cable by the
+    optimum (tension 0 N): a simulation then flags its cable; solve says so (a 100-drone ring
+    had 23 such drones and no warning). With constraints.min_tension every drone lifts."""
+    import pandas as pd
+
+    d = yaml.safe_load(open(DATA / "point_mass_ch8.yaml"))
+    d["drones"][0]["power_coeff"] = 5.0
+    for key, min_t in (("free", None), ("min", 0.1)):
+        if min_t is not None:
+            d["constraints"]["min_tension"] = min_t
+        f = tmp_path / f"{key}.yaml"
+        f.write_text(yaml.safe_dump(d))
+        out = tmp_path / key
+        assert cli.main(["solve", str(f), "-o", str(out), "--no-plot", "--no-trajectory"]) == 0
+        printed = capsys.readouterr().out
+        tension = pd.read_csv(out / "formations.csv").set_index("drone")["tension"]
+        tm = json.loads((out / "summary.json").read_text())["thrust_margins"]
+        if min_t is None:
+            assert abs(tension["uav1"]) < 1e-6 and tension.drop("uav1").min() > 1.0
+            assert tm["unloaded"] == {"uav1": [0]}
+            assert "warning: uav1 carries no load at waypoint 0" in printed
+        else:
+            assert tension.min() >= min_t - 1e-6 and tm["unloaded"] == {}
+            assert "carries no load" not in printed

@@ -14,6 +14,31 @@ from ..model import System
 from ._mission import MissionResult
 
 WARN_FRACTION = 0.8
+# a drone whose cable carries less than this (N; the optimum puts 0 +- 1e-9 N where a drone
+# carries nothing) lifts none of the payload: its cable is slack in flight
+UNLOADED_N = 1e-6
+
+
+def unloaded_drones(system: System, mission: MissionResult) -> dict[str, list[int]]:
+    """Drones that carry no load (tension below :data:`UNLOADED_N`) and at which waypoints."""
+    out: dict[str, list[int]] = {}
+    for k, f in enumerate(mission.formations):
+        if f.success:
+            for i in np.flatnonzero(np.asarray(f.tensions_n) < UNLOADED_N):
+                out.setdefault(system.names[i], []).append(k)
+    return out
+
+
+def _unloaded_warning(system: System, unloaded: dict[str, list[int]]) -> str:
+    names = list(unloaded)
+    shown = ", ".join(names[:8]) + (f", ... ({len(names)} in all)" if len(names) > 8 else "")
+    wps = sorted({k for ks in unloaded.values() for k in ks})
+    where = (f"waypoint {wps[0]}" if len(wps) == 1 else
+             "waypoints " + ", ".join(str(k) for k in wps[:10]) + (", ..." if len(wps) > 10 else ""))
+    verb = "carries" if len(names) == 1 else "carry"
+    return (f"{shown} {verb} no load at {where} (cable tension 0 N, so the cable is slack in "
+            f"flight and a simulation flags it): the team is larger than the payload needs "
+            f"there; constraints.min_tension (N) makes every drone lift")
 
 
 def formation_fractions(system: System, mission: MissionResult) -> dict[str, dict]:
@@ -61,9 +86,13 @@ def margin_summary(system: System, mission: MissionResult,
                         f"({' and '.join(where)}): above {100 * WARN_FRACTION:.0f} % little "
                         f"authority is left for gusts (constraints.thrust_margin, e.g. 0.8, "
                         f"keeps formations and trajectories below a fraction)")
+    unloaded = unloaded_drones(system, mission) if system.constraints.min_tension_n < UNLOADED_N \
+        else {}
+    if unloaded:
+        warnings.append(_unloaded_warning(system, unloaded))
     return {"warn_above": WARN_FRACTION, "thrust_margin": system.constraints.thrust_margin,
             "worst_fraction": worst,
-            "formations": forms, "trajectory": traj, "warnings": warnings}
+            "formations": forms, "trajectory": traj, "unloaded": unloaded, "warnings": warnings}
 
 
 def margin_line(summary: dict) -> str:
