@@ -131,3 +131,30 @@ def test_bad_input_is_refused():
         forward_statics(s, np.zeros((4, 2, 3)), StaticsParams(payload_mass_kg=[0.1, 0.2]))
     with pytest.raises(fo.InputError, match="System"):
         forward_statics(None, np.zeros((2, 3)))
+
+
+def test_integral_teams_with_more_cables_than_the_payload_has_freedoms_are_refused():
+    """Integral action pins the drones, so the payload hangs from fixed points: its 6 (rigid) or
+    3 (point mass) freedoms cannot share the load of more taut cables without their elasticity,
+    which the model leaves out. Newton's Jacobian is singular there: a 30-drone ring's optimised
+    formation itself "did not settle", and a failure study reported a 282 km payload shift."""
+    from conftest import ring_team_data
+
+    ring = fo.system_from_dict(ring_team_data(8), source="ring8.yaml")       # rigid, 8 > 6
+    with pytest.raises(fo.InputError, match="controller.model") as exc:
+        forward_statics(ring, np.zeros((8, 3)) + [0.0, 0.0, 2.5])
+    assert "8 drones" in str(exc.value) and "at most 6" in str(exc.value)
+    d = fo.read_yaml(DATA / "point_mass_ch8.yaml")
+    d["controller"]["model"] = "integral"
+    d["drones"].append({**d["drones"][0], "name": "uav4"})
+    if "attachments" in d["payload"]:
+        d["payload"]["attachments"] = [[0.0, 0.0, 0.0]] * 4
+    four = fo.system_from_dict(d, source="pm4.yaml")                         # point mass, 4 > 3
+    with pytest.raises(fo.InputError, match="at most 3"):
+        forward_statics(four, np.zeros((4, 3)) + [0.0, 0.0, 2.0])
+    pd8 = fo.system_from_dict({**ring_team_data(8), "controller": {"model": "pd", "kp": 5.0,
+                                                                    "kd": 3.0}}, source="pd8.yaml")
+    r = fo.FormationSolver(pd8).solve(np.array([0.0, 0.0, 1.5]))
+    e = forward_statics(pd8, r.references_m)                                 # pd: determinate
+    assert e.success[0]
+    np.testing.assert_allclose(e.positions_m[0], r.positions_m, atol=1e-6)

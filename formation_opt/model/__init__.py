@@ -8,7 +8,7 @@ all-vertical lower bound); and the rotation conventions. It imports only ``core`
 ``docs/model.md`` for the equations and conventions.
 """
 
-from ._equilibrium import Equilibria, StaticsParams, forward_statics
+from ._equilibrium import Equilibria, StaticsParams, check_statically_determinate, forward_statics
 from ._inertia import check_payload_inertia, orientation_moves, requires_inertia
 from ._physics import (
     E_Z,
@@ -56,6 +56,6 @@ __all__ = [
     "SOLVE_DRONE_KEYS", "CALIBRATE_DRONE_KEYS", "CERTIFY_DRONE_KEYS",
     "E_Z", "attachment_points", "cable_forces", "forces_from_offsets", "hover_power",
     "reference_offsets", "stiffness_matrix", "thrust_vectors", "vertical_lower_bound",
-    "Equilibria", "StaticsParams", "forward_statics",
+    "Equilibria", "StaticsParams", "forward_statics", "check_statically_determinate",
     "matrix_to_quat", "matrix_to_rpy", "quat_to_matrix", "rpy_to_matrix", "skew", "slerp",
 ]

@@ -253,6 +253,31 @@ def _newton(case: _Case, X: np.ndarray, R0: np.ndarray, slack: np.ndarray):
     return X, norm, it
 
 
+def check_statically_determinate(system: System) -> None:
+    """Refuse ``model: integral`` teams whose rest state this model cannot determine.
+
+    Integral action holds every drone on its reference, so the payload hangs from fixed points:
+    its pose has 6 degrees of freedom (3 for a point mass), and with more taut cables than that
+    the tensions are statically indeterminate (they depend on the cables' elasticity, which the
+    rigid-cable model leaves out): Newton's Jacobian is singular and no rest state is found (a
+    30-drone ring: every formation "did not settle", a failure study reported shifts of 282 km).
+
+    Raises
+    ------
+    InputError
+        With the key ``controller.model``.
+    """
+    dof = 3 if system.payload.is_point_mass else 6
+    if system.controller.model == "integral" and system.n > dof:
+        raise InputError(
+            f"forward statics (compare, Monte Carlo and drone-failure studies) cannot settle "
+            f"{system.n} drones with model 'integral': they hold their references, and more than "
+            f"{dof} taut cables to a {'point-mass' if dof == 3 else 'rigid'} payload are "
+            f"statically indeterminate (the tensions depend on cable elasticity, which the model "
+            f"leaves out); give the drones' gains with model 'pd', or use at most {dof} drones",
+            source=system.source, key="controller.model")
+
+
 def forward_statics(system: System, references_m, params: StaticsParams | None = None, *,
                     initial_rotation=None, initial_guess: dict | None = None) -> Equilibria:
     """The equilibrium reached when drones fly to ``references_m``.
@@ -287,6 +312,7 @@ def forward_statics(system: System, references_m, params: StaticsParams | None =
                          f"got {np.shape(references_m)}", key="references_m")
     if not np.all(np.isfinite(refs)):
         raise InputError("expected finite references", key="references_m")
+    check_statically_determinate(system)
     params = params or StaticsParams()
     ndims = {"cable_lengths_m": 1, "drone_masses_kg": 1, "payload_mass_kg": 0, "attachments_m": 2,
              "stiffness": 2}

@@ -53,10 +53,11 @@ def _fmt(x: float, unit: str = "", scale: float = 1.0, digits: int = 3) -> str:
 
 def run_compare(args: argparse.Namespace) -> int:
     """Power of the optimised formation against given ones, each at its own rest state."""
-    from ..model import load_system
+    from ..model import check_statically_determinate, load_system
     from ._compare import compare, read_references
 
     system = load_system(args.mission, require_mission=True)
+    check_statically_determinate(system)     # (every row is a forward-statics rest state)
     if not (args.references or args.thesis_table_8_1):
         raise InputError("nothing to compare with: give --references FILE... or "
                          "--thesis-table-8-1", key="--references")

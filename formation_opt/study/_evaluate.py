@@ -14,7 +14,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..model import forward_statics
+from ..core import InputError
+from ..model import check_statically_determinate, forward_statics
 from ._cases import build, sample_params
 
 
@@ -140,8 +141,23 @@ def failure_task(raw_after: dict, source: str, waypoints: tuple, solver_opts: di
                  "status": "invalid_input", "message": str(exc)} for k in waypoints]
     keep = [i for i in range(system.n + 1) if i != failed]
     by_k = {k: (refs, pos, rot, cost) for k, refs, pos, rot, cost in before}
+    try:
+        check_statically_determinate(system)
+        no_rest = None
+    except InputError as exc:     # (model 'integral', too many cables: no rest state to find)
+        no_rest = f"not computed: {exc.message}"
     for k, res in results:
         refs, pos, rot, cost = by_k[k]
+        if no_rest is not None:
+            rows.append({"failed_drone": failed_name, "waypoint": k, "holdable": bool(res.success),
+                         "status": res.status.value, "message": res.message,
+                         "cost_w": res.cost_w if res.success else float("nan"),
+                         "cost_before_w": cost, "survivable_at_rest": False,
+                         "rest_converged": False, "rest_payload_shift_m": float("nan"),
+                         "rest_max_thrust_fraction": float("nan"),
+                         "rest_min_distance_m": float("nan"), "rest_n_slack": 0,
+                         "rest_distance_tol_m": float(distance_tol_m), "rest_broken": no_rest})
+            continue
         e = forward_statics(system, np.asarray(refs)[keep], initial_rotation=rot)
         frac = np.linalg.norm(e.thrusts_n[0], axis=1) / system.max_thrusts_n
         dist = _min_distance(e.positions_m[0])

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import InputError, Progress, Status, atomic_write, atomic_write_json
+from ..model import check_statically_determinate, system_from_dict
 from . import _evaluate
 from ._cases import case_id, failure_mission, grid_mission
 from ._spec import StudySpec
@@ -121,6 +122,8 @@ def build_tasks(spec: StudySpec, n_workers: int = 1, done: frozenset = frozenset
             sizes.append(len(chunk))
     elif spec.kind == "monte_carlo":
         fn = _evaluate.monte_carlo_task
+        # (forward statics of every case: refused before the nominal formations are solved)
+        check_statically_determinate(system_from_dict(spec.mission_raw, spec.mission_source))
         system, results = _nominal(spec)
         nominal = [(k, r.references_m, system.waypoints[k].position_m, system.waypoints[k].rotation,
                     r.positions_m, r.tensions_n) for k, r in results]
