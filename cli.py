@@ -29,6 +29,10 @@ def _add_solve(sub) -> None:
     p.add_argument("--audit", type=int, default=0, metavar="N",
                    help="also solve each waypoint from N cold random starts and report whether "
                         "the mission's answer matches the best of them")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="wall-time budget of each formation solve, seconds (default none): no "
+                        "new IPOPT run starts past it and each run stops at it; a solve stopped "
+                        "by it says so, and one with nothing verified is not_converged")
     p.add_argument("--workers", type=int, default=1,
                    help="processes solving the starts of a multistart (0: every core; default 1); "
                         "the same answers for any number, worth it for large teams")
@@ -278,11 +282,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
     from formation_opt import InputError
+    from formation_opt.core import Terminated, handle_sigterm
 
     args = build_parser().parse_args(argv)
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.getsignal(signal.SIGTERM) if main_thread else None
     try:
+        handle_sigterm()   # SIGTERM (timeout, SLURM) stops the run cleanly, as Ctrl-C does
         return int(args.func(args))
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return 143
     except InputError as exc:
         print(f"formation-opt {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -293,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":
