@@ -189,3 +189,47 @@ def decay_rate_per_s(system: System, feedforward: str = "none", ki_per_s: float 
         A = np.block([[Z0, np.eye(nz), Z0], [Z0, Z0, np.eye(nz)],
                       [-Mi @ KI, -Mi @ AP, -Mi @ AD]])
     return float(max(1e-3, -np.linalg.eigvals(A).real.max()))
+
+
+def loaded_decay_rate_per_s(system: System, formation, ki_per_s: float = 1.0) -> float:
+    """Decay rate of the whole ``integral`` loop holding a formation, 1/s (negative: it grows).
+
+    The whole system (drones, taut cables, payload) linearised about ``formation``
+    (:func:`lmi.linearise`, docs/model.md) with the integrators added: ``Z_i' = E_i = -dq_i``
+    at fixed references and ``K_I,i Z_i`` on drone ``i``'s force. At rest with fixed
+    references the feed-forward terms vanish, so this holds for every feed-forward; delayed
+    neighbour terms are taken without their delay. Returns ``-max Re(eig)`` over the
+    eigenvalues off zero (zero ones are modes no drone acts on, e.g. the roll of a payload
+    held at two points about the line through them).
+    """
+    from lmi import linearise, lumped_inertia
+
+    c = system.controller
+    J = getattr(system.payload, "inertia", None)
+    J = lumped_inertia(system.payload.mass_kg, system.payload.attachments_m) if J is None \
+        else np.asarray(J, float)
+    ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
+                   system.payload.attachments_m, formation.positions_m, formation.position_m,
+                   formation.rotation, formation.tensions_n, c.kp, c.kd, c.kp_coupling,
+                   c.kd_coupling, np.zeros(system.n), inertia=J, gravity=system.gravity)
+    A0 = ws.A0 + sum(ws.As) if ws.As else ws.A0
+    k = A0.shape[0] // 2
+    n, nz = system.n, 3 * system.n
+    N = ws.basis
+    M = np.zeros((N.shape[0], N.shape[0]))
+    for i in range(n):
+        M[3 * i:3 * i + 3, 3 * i:3 * i + 3] = system.masses_kg[i] * np.eye(3)
+    M[nz:nz + 3, nz:nz + 3] = system.payload.mass_kg * np.eye(3)
+    if ws.rigid:
+        R0 = np.asarray(formation.rotation, float)
+        M[nz + 3:, nz + 3:] = R0 @ J @ R0.T
+    KI = np.zeros((nz, nz))
+    for i in range(n):
+        KI[3 * i:3 * i + 3, 3 * i:3 * i + 3] = ki_per_s * c.kp[i]
+    A = np.zeros((nz + 2 * k, nz + 2 * k))
+    A[:nz, nz:nz + k] = -N[:nz]                      # Z' = E = -(drone rows of N z)
+    A[nz:, nz:] = A0
+    A[nz + k:, :nz] = np.linalg.solve(N.T @ M @ N, N[:nz].T @ KI)
+    lam = np.linalg.eigvals(A)
+    lam = lam[np.abs(lam) > 1e-6]     # neutral modes the loop does not act on (a bar's roll)
+    return float(-lam.real.max()) if lam.size else float("inf")

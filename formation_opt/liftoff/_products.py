@@ -31,6 +31,9 @@ from ._plan import LiftPlan, plan_liftoff, plan_setdown
 from ._validate import DISTANCE_TOL_M, validate
 
 LIFTOFF_JSON = "liftoff.json"
+KI_PER_S = 1.0      # integral loop: the K_I = ki K_p the references assume (the simulator's)
+HOLD_DECAY = 50.0   # the hold before the set-down: the loaded loop decays by this factor ...
+HOLD_MAX_S = 30.0   # ... in at most this long
 PHASES = ("liftoff", "mission", "setdown")
 
 
@@ -89,6 +92,46 @@ def _sampled(plan: LiftPlan, polys: list) -> LiftPlan:
     return dataclasses.replace(plan, position_m=ev[0], velocity_mps=ev[1], accel_mps2=ev[2])
 
 
+def hold_before_setdown(system: System, last, ki_per_s: float = KI_PER_S) -> dict:
+    """How long the set-down waits at the last waypoint, holding its references.
+
+    ``pd`` loops fly the mission's inverted references and arrive at rest: no hold. An
+    ``integral`` loop's mission references are not inverted, so the team reaches the last
+    waypoint off its plan and still moving; it holds until the whole loaded loop (drones,
+    cables, payload, integrators: :func:`._integral.loaded_decay_rate_per_s`) has decayed by
+    :data:`HOLD_DECAY`, at most :data:`HOLD_MAX_S`; not at all when it does not decay.
+
+    Returns
+    -------
+    dict
+        ``hold_s``, ``decay_rate_per_s`` (None for ``pd``) and ``reason``.
+    """
+    if system.controller.model != "integral":
+        return {"hold_s": 0.0, "decay_rate_per_s": None,
+                "reason": "not needed: the mission's references are inverted"}
+    from ._integral import loaded_decay_rate_per_s
+
+    rate = loaded_decay_rate_per_s(system, last, ki_per_s)
+    if not rate > 0:
+        return {"hold_s": 0.0, "decay_rate_per_s": rate,
+                "reason": f"none: the loaded integral loop does not settle (it grows at "
+                          f"{-rate:.3g}/s with ki = {ki_per_s:g}); raise kd or lower ki"}
+    want = float(np.log(HOLD_DECAY) / rate)
+    hold_s = float(np.ceil(min(want, HOLD_MAX_S) / 0.01) * 0.01)
+    return {"hold_s": hold_s, "decay_rate_per_s": rate,
+            "reason": (f"the loaded loop decays at {rate:.3g}/s: {want:.1f} s to 1/{HOLD_DECAY:g}"
+                       + (f", capped at {HOLD_MAX_S:g} s" if want > HOLD_MAX_S else ""))}
+
+
+def _held(poly, hold_s: float):
+    """``poly`` (each starting at its own 0) after a constant piece of ``hold_s`` at its start."""
+    from scipy.interpolate import PPoly
+
+    c = np.zeros((poly.c.shape[0], 1, poly.c.shape[2]))
+    c[-1, 0] = poly(0.0)
+    return _concat([PPoly(c, np.array([0.0, hold_s])), poly])
+
+
 def _concat(polys: list) -> object:
     """One PPoly from pieces that follow each other (each starting at its own 0)."""
     from scipy.interpolate import PPoly
@@ -116,7 +159,8 @@ def _report_dict(rep) -> dict:
             "sim_min_distance_m": rep.sim_min_distance_m,
             "sim_min_distance_pair": list(rep.sim_min_distance_pair),
             "sim_min_distance_t_s": rep.sim_min_distance_t_s, "distance_ok": rep.distance_ok,
-            "tracking_m": rep.tracking_m}
+            "tracking_m": rep.tracking_m, "reference_lead_m": rep.reference_lead_m,
+            "min_reference_z_m": rep.min_reference_z_m}
 
 
 def _frame_rows(t_s: np.ndarray, names, polys: list, phase: str):
@@ -232,15 +276,21 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
     pay_frames.append(pm)
     t_end = T_lo + T_m
     sd_info = None
+    hold = {"hold_s": 0.0, "decay_rate_per_s": None, "reason": "not needed"}
     if "setdown" in done:
         sd = done["setdown"]
+        hold = hold_before_setdown(system, sd[2], kw.get("ki_per_s", KI_PER_S))
+        if hold["hold_s"] > 0:     # the mission's last references held first
+            sd = (sd[0], [_held(p, hold["hold_s"]) for p in sd[1]], *sd[2:])
+            done["setdown"] = sd
         T_sd = float(sd[1][0].x[-1])
         t_sd = np.arange(h, T_sd + 0.5 * h, h)
         t_sd[-1] = T_sd
         frames.append(_frame_rows(t_sd, names, sd[1], "setdown").assign(
             t=lambda d: d["t"] + t_end))
-        pay_frames.append(_payload_rows(sd[0], t_sd, sd[2].position_m,
-                                        matrix_to_quat(sd[2].rotation), t_end))
+        pay_frames.append(_payload_rows(sd[0], t_sd - hold["hold_s"], sd[2].position_m,
+                                        matrix_to_quat(sd[2].rotation),
+                                        t_end + hold["hold_s"]))
         sd_info = (t_end, T_sd)
     cols = list(traj.columns) + ["phase"]
     atomic_write_csv(folder / "trajectory.csv", pd.concat(frames, ignore_index=True)[cols])
@@ -272,6 +322,10 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
         "slack_allowed_s": [[0.0, float(lo_plan.lift_s[0])]],
         "rest_s": [float(x) for x in _marks(lo_plan)],
         "options": dataclasses.asdict(opts),
+        # the integral loop's references assume K_I = ki K_p: `simulate --ki` must match
+        "ki_per_s": kw.get("ki_per_s", KI_PER_S) if system.controller.model == "integral"
+        else None,
+        "hold_before_setdown": hold,
         "liftoff": {**_report_dict(lo[3]), "fit_error_m": lo[4],
                     "floor_spread_m": lo_plan.spread_m},
     }
@@ -281,8 +335,9 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
                                     for i, n in enumerate(names)},
                        "payload_m": sd_plan.ground_payload_m.tolist(),
                        "payload_quat": sd_plan.ground_quat.tolist()}
-        info["slack_allowed_s"].append([t_end + float(sd_plan.lift_s[1]), None])   # to the end
-        info["rest_s"] += [t_end + float(x) for x in _marks(sd_plan)]
+        t_sd0 = t_end + hold["hold_s"]       # the set-down's plan starts after the hold
+        info["slack_allowed_s"].append([t_sd0 + float(sd_plan.lift_s[1]), None])   # to the end
+        info["rest_s"] += [t_sd0 + float(x) for x in _marks(sd_plan)]
         info["setdown"] = {**_report_dict(end[3]), "fit_error_m": end[4],
                            "floor_spread_m": end[0].spread_m}
     info["files"] = ["trajectory.csv", "payload_trajectory.csv", *written_cs, LIFTOFF_JSON]
@@ -323,5 +378,14 @@ def report_line(info: dict) -> str:
                      f"{r['peak_tension_n']:.3g} N = {r['peak_ratio_of_max']:.2f} x the "
                      f"formation's largest, payload swing {1e3 * r['swing_m']:.1f} mm, tilt "
                      f"{r['tilt_deg']:.2f} deg, cables in turn: "
-                     f"{'yes' if r['order_ok'] else 'NO'}, {_closest(r)}")
+                     f"{'yes' if r['order_ok'] else 'NO'}, {_closest(r)}, references lead "
+                     f"the drones by up to {r.get('reference_lead_m', float('nan')):.3f} m")
+        if kind == "setdown" and info.get("hold_before_setdown"):
+            hd = info["hold_before_setdown"]
+            if hd["decay_rate_per_s"] is not None:
+                lines[-1] += (f"; held {hd['hold_s']:g} s at the last waypoint first "
+                              f"({hd['reason']})")
+    if info.get("ki_per_s") is not None:
+        lines.append(f"integral loop: the references assume ki = {info['ki_per_s']:g} "
+                     "(formation-opt simulate --ki must match)")
     return "\n".join(lines)

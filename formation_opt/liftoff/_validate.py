@@ -16,6 +16,7 @@ TAUT_GAP_M = 5e-4      # ... and so is one within this of its length
 OFF_GROUND_M = 1e-3    # the payload has left the floor when its contact is this high
 DISTANCE_TOL_M = 0.005  # accepted shortfall of a pair's safe distance (trajectory.distance_tol)
 PAYLOAD_TOL_M = 0.02    # accepted payload swing in the air and error at the end
+BELOW_FLOOR_M = 0.01    # a reference lower than this below the floor fails the phase
 
 
 @dataclass(eq=False)
@@ -78,6 +79,10 @@ class LiftReport:
     tracking_m : float
         Largest distance of a simulated drone from its planned position while the payload
         is planned in the air (the lift or the lowering).
+    reference_lead_m : float
+        Largest distance of a reference from its drone's planned position.
+    min_reference_z_m : float
+        Lowest reference height; more than :data:`BELOW_FLOOR_M` below the floor fails.
     """
 
     success: bool
@@ -107,6 +112,8 @@ class LiftReport:
     sim_min_distance_t_s: float = float("nan")
     distance_ok: bool = False
     tracking_m: float = float("nan")
+    reference_lead_m: float = float("nan")
+    min_reference_z_m: float = float("nan")
 
 
 def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_drones_m,
@@ -244,8 +251,13 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     sdmin, sdsafe, si, sj, st_d = closest_pair(run.drones_m[w], t, safe)
     dist_ok = dmin >= dsafe - distance_tol_m and sdmin >= sdsafe - distance_tol_m
     pose_ok = swing <= PAYLOAD_TOL_M and final_err <= PAYLOAD_TOL_M
+    # references below the floor (an integral loop's inverted references lead the drones)
+    zref = plan.position_m[:, :, 2]
+    k_low, i_low = np.unravel_index(int(np.argmin(zref)), zref.shape)
+    z_low = float(zref[k_low, i_low])
+    floor_ok = z_low >= ground_z_m - BELOW_FLOOR_M
     ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit and \
-        dist_ok and pose_ok
+        dist_ok and pose_ok and floor_ok
     # how closely the simulated drones follow the planned motion while the payload is in the
     # air (planned: from the start of the lift to the end of the lowering)
     a0, a1 = plan.lift_s
@@ -295,6 +307,14 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
         msg += (f"; simulated drones {names[si]} and {names[sj]} {sdmin:.3f} m apart at "
                 f"{st_d:.2f} s, closer than their safe distance {sdsafe:g} m (planned at least "
                 f"{dmin:.3f} m: the drones left the plan)")
+    if not floor_ok:
+        n_low = int(np.sum(np.any(zref < ground_z_m - BELOW_FLOOR_M, axis=1)))
+        msg += (f"; the reference of drone {names[i_low]} goes to z = {z_low:.3f} m at "
+                f"{plan.t_s[k_low]:.2f} s, {1e3 * (ground_z_m - z_low):.0f} mm below the floor "
+                f"({ground_z_m:g} m; {n_low} samples more than {1e3 * BELOW_FLOOR_M:g} mm "
+                f"below): a real drone cannot be commanded there; the references lead the "
+                f"drones by up to {lead:.2f} m (soft loop: raise kp or slow the "
+                f"{plan.kind} down)")
     if not run.completed:
         msg += "; the simulation blew up"
     tilt_f = float(np.degrees(np.arccos(np.clip(np.asarray(formation.rotation)[2, 2], -1, 1))))
@@ -309,4 +329,4 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
                       [float(x) for x in plan.taut_at_s], t_off, peak.tolist(), ten.tolist(),
                       ratio, rate, swing, tilt, final_err, ratio_max, float(t[k_peak]), impulse,
                       order_ok, late, dmin, dsafe, (names[i0], names[j0]), t_d, sdmin,
-                      (names[si], names[sj]), st_d, dist_ok, tracking)
+                      (names[si], names[sj]), st_d, dist_ok, tracking, lead, z_low)

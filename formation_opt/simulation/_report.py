@@ -2,7 +2,9 @@
 
 The limits are the mission's own: every pair of drones at least its safe distance apart (less
 the trajectory's ``distance_tol``), every commanded thrust within ``max_thrust``, every cable
-taut (tension above ``slack_tension_n``). The payload's tracking error is reported, not judged.
+taut (tension above ``slack_tension_n``), and a flight planned to end on the floor (a set-down)
+ending with the payload settled within 20 mm of its planned spot. The payload's tracking error
+is otherwise reported, not judged.
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ import numpy as np
 from ..model import System
 from ._engine import SimOptions, SimRun
 from ._references import References
+
+FLOOR_END_TOL_M = 0.02   # a flight ending on the floor: settled payload within this of the plan
+                         # (the lift-off's final-error limit, liftoff PAYLOAD_TOL_M)
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,6 +163,17 @@ def evaluate(system: System, refs: References, run: SimRun, options: SimOptions,
         final["payload_orientation_error_deg"] = float(np.degrees(
             (Rf.inv() * Rotation.from_quat([qe[1], qe[2], qe[3], qe[0]])).magnitude()))
 
+    # a flight planned to end on the floor (liftoff.json with a set-down: slack allowed to the
+    # end): the payload's settled end must be within the lift-off's final-error limit of the
+    # planned spot
+    if refs.ground_z_m is not None and refs.slack_allowed_s and \
+            np.isinf(refs.slack_allowed_s[-1][1]) and \
+            final["payload_position_error_m"] > FLOOR_END_TOL_M:
+        viol.append({"check": "floor_end", "drones": [], "t_start_s": float(t[-1]),
+                     "t_end_s": float(t[-1]), "t_worst_s": float(t[-1]),
+                     "value": final["payload_position_error_m"], "limit": FLOOR_END_TOL_M,
+                     "payload_m": p_end.tolist(),
+                     "planned_payload_m": np.asarray(refs.final_payload_m, float).tolist()})
     duration = float(t[-1] - t[0]) if len(t) > 1 else 0.0
     summary = {
         "engine": {"name": engine, "version": run.engine_version},
@@ -223,4 +239,9 @@ def _describe(v: dict) -> str:
         return f"safe distance: {who} {v['value']:.4f} m < {v['limit']:.4f} m {when}"
     if v["check"] == "thrust":
         return f"thrust: {who} commanded {v['value']:.2f} N > max_thrust {v['limit']:.2f} N {when}"
+    if v["check"] == "floor_end":
+        return ("the payload came to rest on the floor at ({}) m, {:.0f} mm from its planned "
+                "end spot ({}) m (liftoff.json end.payload_m; accepted {:g} mm)").format(
+                    ", ".join(f"{x:.3f}" for x in v["payload_m"]), 1e3 * v["value"],
+                    ", ".join(f"{x:.3f}" for x in v["planned_payload_m"]), 1e3 * v["limit"])
     return f"slack cable: {who} {when}"
