@@ -134,8 +134,10 @@ def _fly(system: System, t, q, qd, qdd, f, invert: bool, ki_per_s: float = 1.0):
         L = stiffness_matrix(system.controller)
         E = np.linalg.solve(L, f.reshape(N, -1).T).T.reshape(N, n, 3)
     h = t[1] - t[0]
-    Ed = np.gradient(E, h, axis=0)
-    Edd = np.gradient(Ed, h, axis=0)
+    # second order at the ends too (one-sided first order made the references move at
+    # t = 0, 0.03 m/s on a soft integral loop, where the motion and E' are at rest)
+    Ed = np.gradient(E, h, axis=0, edge_order=2)
+    Edd = np.gradient(Ed, h, axis=0, edge_order=2)
     return q + E, qd + Ed, qdd + Edd
 
 
@@ -317,6 +319,12 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
                     ("rate_hz", rate_hz)):
         if not np.isfinite(v) or v < 0 or (v == 0 and name not in ("pretension_s", "settle_s")):
             raise InputError(f"expected a positive number, got {v!r}", key=f"liftoff.{name}")
+    if system.controller.model == "integral" and invert and \
+            not (np.isfinite(ki_per_s) and ki_per_s > 0):
+        raise InputError(f"expected a positive integral gain ratio ki (K_I = ki K_p), got "
+                         f"{ki_per_s!r}: without integral action the 'integral' loop's "
+                         "references cannot hold the cable forces (use controller.model: pd)",
+                         key="ki_per_s")
     q_wp = np.asarray(drones_m, float)
     ref_wp = np.asarray(references_m, float)
     n = system.n

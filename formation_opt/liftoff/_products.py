@@ -34,6 +34,7 @@ LIFTOFF_JSON = "liftoff.json"
 KI_PER_S = 1.0      # integral loop: the K_I = ki K_p the references assume (the simulator's)
 HOLD_DECAY = 50.0   # the hold before the set-down: the loaded loop decays by this factor ...
 HOLD_MAX_S = 30.0   # ... in at most this long
+REST_SPEED_MPS = 1e-3  # liftoff.json rest_s: every reference slower than this
 PHASES = ("liftoff", "mission", "setdown")
 
 
@@ -42,6 +43,19 @@ def _marks(plan: LiftPlan) -> np.ndarray:
     t0, t1 = float(plan.t_s[0]), float(plan.t_s[-1])
     marks = [t0, t1, *plan.lift_s, *np.ravel(plan.turn_s), *plan.stages_s]
     return np.unique(np.clip(np.round(np.asarray(marks, float), 9), t0, t1))
+
+
+def _rest_marks(plan: LiftPlan, polys: list, shift_s: float = 0.0) -> list:
+    """The :func:`_marks` at which every drone's reference (the pieces ``polys``) is at rest:
+    speed below :data:`REST_SPEED_MPS` (an integral loop's inverted references still move at
+    phase boundaries of the drones' motion). ``shift_s``: where the plan starts on the
+    pieces' clock (the hold before a set-down)."""
+    out = []
+    for m in _marks(plan):
+        tm = m - float(plan.t_s[0]) + shift_s
+        if max(float(np.linalg.norm(p(tm, 1)[:3])) for p in polys) < REST_SPEED_MPS:
+            out.append(float(m))
+    return out
 
 
 def _breaks(plan: LiftPlan, knot_s: float) -> np.ndarray:
@@ -159,7 +173,8 @@ def _report_dict(rep) -> dict:
             "sim_min_distance_m": rep.sim_min_distance_m,
             "sim_min_distance_pair": list(rep.sim_min_distance_pair),
             "sim_min_distance_t_s": rep.sim_min_distance_t_s, "distance_ok": rep.distance_ok,
-            "tracking_m": rep.tracking_m, "reference_lead_m": rep.reference_lead_m,
+            "tracking_m": rep.tracking_m, "distance_tol_m": rep.distance_tol_m,
+            "reference_lead_m": rep.reference_lead_m,
             "min_reference_z_m": rep.min_reference_z_m}
 
 
@@ -242,7 +257,10 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
     h = float(np.median(np.diff(t_m))) if len(t_m) > 1 else 0.01
     yaw0 = np.array([traj[traj["drone"] == n]["yaw"].iloc[0] for n in names], float)
     yaw1 = np.array([traj[traj["drone"] == n]["yaw"].iloc[-1] for n in names], float)
-    kw = opts.plan_kwargs()
+    from ..simulation import distance_tol
+
+    tol_m = distance_tol(system)       # the mission's trajectory.distance_tol (default 5 mm)
+    kw = {**opts.plan_kwargs(), "distance_tol_m": tol_m}
     phases = [("liftoff", plan_liftoff, mission.formations[0], system.waypoints[0], yaw0)]
     if opts.setdown:
         phases.append(("setdown", plan_setdown, mission.formations[-1], system.waypoints[-1],
@@ -256,7 +274,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
         polys = to_pieces(plan, yaw, opts.knot_s)
         flown = _sampled(plan, polys)
         fit = float(np.abs(flown.position_m - plan.position_m).max())
-        rep = validate(system, flown, f, rate_hz=rate_hz, ground_z_m=opts.ground_z_m)
+        rep = validate(system, flown, f, rate_hz=rate_hz, ground_z_m=opts.ground_z_m,
+                       distance_tol_m=tol_m)
         done[kind] = (flown, polys, f, rep, fit)
     lo = done["liftoff"]
     T_lo = float(lo[1][0].x[-1])
@@ -320,8 +339,8 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
         "end": None,
         # slack is planned until the lift starts and after the lowering ends (None: open)
         "slack_allowed_s": [[0.0, float(lo_plan.lift_s[0])]],
-        "rest_s": [float(x) for x in _marks(lo_plan)],
-        "options": dataclasses.asdict(opts),
+        "rest_s": _rest_marks(lo_plan, lo[1]),
+        "options": dataclasses.asdict(opts), "distance_tol_m": tol_m,
         # the integral loop's references assume K_I = ki K_p: `simulate --ki` must match
         "ki_per_s": kw.get("ki_per_s", KI_PER_S) if system.controller.model == "integral"
         else None,
@@ -337,7 +356,7 @@ def add_to_outputs(system: System, mission, folder: str | Path, opts: LiftoffOpt
                        "payload_quat": sd_plan.ground_quat.tolist()}
         t_sd0 = t_end + hold["hold_s"]       # the set-down's plan starts after the hold
         info["slack_allowed_s"].append([t_sd0 + float(sd_plan.lift_s[1]), None])   # to the end
-        info["rest_s"] += [t_sd0 + float(x) for x in _marks(sd_plan)]
+        info["rest_s"] += [t_sd0 + x for x in _rest_marks(sd_plan, end[1], hold["hold_s"])]
         info["setdown"] = {**_report_dict(end[3]), "fit_error_m": end[4],
                            "floor_spread_m": end[0].spread_m}
     info["files"] = ["trajectory.csv", "payload_trajectory.csv", *written_cs, LIFTOFF_JSON]
@@ -357,7 +376,8 @@ def _closest(r: dict) -> str:
     """The closest pair of a phase: planned, or simulated when only the simulation failed."""
     if len(set(r["min_distance_pair"])) < 2:
         return "one drone"
-    planned_ok = r["min_distance_m"] >= r["safe_distance_m"] - DISTANCE_TOL_M
+    planned_ok = r["min_distance_m"] >= r["safe_distance_m"] - r.get("distance_tol_m",
+                                                                      DISTANCE_TOL_M)
     if r["distance_ok"] or not planned_ok:
         return (f"closest drones {' and '.join(r['min_distance_pair'])} "
                 f"{r['min_distance_m']:.3f} m (safe {r['safe_distance_m']:g} m)"

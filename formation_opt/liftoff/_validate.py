@@ -14,7 +14,8 @@ from ._plan import LiftPlan
 TAUT_N = 1e-3          # a cable carrying more than this is taut
 TAUT_GAP_M = 5e-4      # ... and so is one within this of its length
 OFF_GROUND_M = 1e-3    # the payload has left the floor when its contact is this high
-DISTANCE_TOL_M = 0.005  # accepted shortfall of a pair's safe distance (trajectory.distance_tol)
+DISTANCE_TOL_M = 0.005  # default accepted shortfall of a pair's safe distance (the default
+                        # trajectory.distance_tol; solve passes the mission's)
 PAYLOAD_TOL_M = 0.02    # accepted payload swing in the air and error at the end
 BELOW_FLOOR_M = 0.01    # a reference lower than this below the floor fails the phase
 
@@ -82,7 +83,10 @@ class LiftReport:
     reference_lead_m : float
         Largest distance of a reference from its drone's planned position.
     min_reference_z_m : float
-        Lowest reference height; more than :data:`BELOW_FLOOR_M` below the floor fails.
+        Lowest reference height; more than :data:`BELOW_FLOOR_M` below the floor fails the
+        phase of a ``model: integral`` loop (reported only for ``pd``).
+    distance_tol_m : float
+        The accepted shortfall used.
     """
 
     success: bool
@@ -114,6 +118,7 @@ class LiftReport:
     tracking_m: float = float("nan")
     reference_lead_m: float = float("nan")
     min_reference_z_m: float = float("nan")
+    distance_tol_m: float = DISTANCE_TOL_M
 
 
 def references(system: System, plan: LiftPlan, air_payload_m, air_quat, air_drones_m,
@@ -255,7 +260,10 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
     zref = plan.position_m[:, :, 2]
     k_low, i_low = np.unravel_index(int(np.argmin(zref)), zref.shape)
     z_low = float(zref[k_low, i_low])
-    floor_ok = z_low >= ground_z_m - BELOW_FLOOR_M
+    # judged for integral loops (their references lead soft loops by up to metres and wind
+    # the integrators against the floor); pd references are reported only (rigid_plate_4's
+    # set-down dips 17 mm below the floor with the drone 84 mm above it)
+    floor_ok = z_low >= ground_z_m - BELOW_FLOOR_M or system.controller.model != "integral"
     ok = run.completed and order_ok and bool(air.any()) and ratio_max <= peak_limit and \
         dist_ok and pose_ok and floor_ok
     # how closely the simulated drones follow the planned motion while the payload is in the
@@ -329,4 +337,5 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
                       [float(x) for x in plan.taut_at_s], t_off, peak.tolist(), ten.tolist(),
                       ratio, rate, swing, tilt, final_err, ratio_max, float(t[k_peak]), impulse,
                       order_ok, late, dmin, dsafe, (names[i0], names[j0]), t_d, sdmin,
-                      (names[si], names[sj]), st_d, dist_ok, tracking, lead, z_low)
+                      (names[si], names[sj]), st_d, dist_ok, tracking, lead, z_low,
+                      distance_tol_m)
