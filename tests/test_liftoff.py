@@ -238,3 +238,68 @@ def test_tilted_formation_that_cannot_be_rebalanced_fails_with_the_reason():
     rep = validate(s, plan, f)
     assert not rep.success and rep.swing_m > 0.02
     assert "tilted 5.00 deg from level" in rep.message and "level waypoint" in rep.message
+
+
+def _bar(kp, kd, waypoints=None, liftoff=None):
+    """Two 0.6 kg drones on vertical 1 m cables holding a 1 kg bar (attachments +-0.2 m on x)."""
+    d = {"name": "bar", "gravity": 9.81, "constraints": {"safe_distance": 0.0},
+         "controller": {"model": "integral", "kp": kp, "kd": kd},
+         "drones": [{"name": f"d{i}", "mass": 0.6, "cable_length": 1.0, "max_thrust": 30.0,
+                     "power_coeff": 1.0} for i in (1, 2)],
+         "payload": {"mass": 1.0, "attachments": [[0.2, 0, 0], [-0.2, 0, 0]],
+                     "inertia": {"box": [0.4, 0.1, 0.02]}},
+         "mission": {"waypoints": waypoints or [{"t": 0.0, "position": [0, 0, 1.5]}]}}
+    if liftoff is not None:
+        d["liftoff"] = liftoff
+    return d
+
+
+def _swing(m, M, k, kp, kd, ki):
+    """Eigenvalues of a drone (mass m, PID) with a mass M hanging on a spring k (the cable's
+    horizontal stiffness T / l): states [Z, x, x', x_M, x_M']."""
+    return np.linalg.eigvals(np.array([[0, 1, 0, 0, 0], [0, 0, 1, 0, 0],
+                                       [-ki * kp / m, -(kp + k) / m, -kd / m, k / m, 0],
+                                       [0, 0, 0, 0, 1], [0, k / M, 0, -k / M, 0]]))
+
+
+@pytest.mark.parametrize("kp, kd, ki", [(6.0, 4.0, 1.0), (1.0, 1.0, 1.0), (3.0, 2.0, 0.5)])
+def test_loaded_integral_decay_rate_matches_a_hand_derivation(kp, kd, ki):
+    """Two drones holding a bar on vertical cables, references fixed, per drone (tension
+    T = m_L g / 2, k = T / l, r = 0.2 m, J the bar's inertia): together up/down
+    (m + m_L/2) s^3 + kd s^2 + kp s + ki kp; opposite up/down (pitch)
+    (m + J_yy / (2 r^2)) s^3 + ...; together sideways a swing with m_L / 2; opposite along y
+    (yaw) a swing with J_zz / (2 r^2); opposite along x (the bar cannot stretch) a drone on
+    the spring k alone: m s^3 + kd s^2 + (kp + k) s + ki kp. The roll about the bar is
+    neutral. The rate is -max Re over these."""
+    from formation_opt.liftoff._integral import loaded_decay_rate_per_s
+
+    s = fo.system_from_dict(_bar(kp, kd), source="bar")
+    w = s.waypoints[0]
+    f = fo.FormationSolver(s).solve(w.position_m, w.rotation)
+    m, mL, g, L, r = 0.6, 1.0, 9.81, 1.0, 0.2
+    Jyy, Jzz = (0.4 ** 2 + 0.02 ** 2) / 12, (0.4 ** 2 + 0.1 ** 2) / 12
+    k = mL * g / 2 / L
+    lam = np.concatenate([np.roots([m + mL / 2, kd, kp, ki * kp]),
+                          np.roots([m + Jyy / (2 * r * r), kd, kp, ki * kp]),
+                          np.roots([m, kd, kp + k, ki * kp]),
+                          _swing(m, mL / 2, k, kp, kd, ki), _swing(m, Jzz / (2 * r * r), k, kp, kd, ki)])
+    want = -lam.real.max()
+    assert loaded_decay_rate_per_s(s, f, ki) == pytest.approx(want, rel=1e-6, abs=1e-9)
+
+
+def test_integral_plan_needs_a_positive_ki():
+    from formation_opt.core import InputError
+    from formation_opt.liftoff import plan_liftoff
+
+    s = fo.system_from_dict(_bar(6.0, 4.0), source="bar")
+    w = s.waypoints[0]
+    f = fo.FormationSolver(s).solve(w.position_m, w.rotation)
+    with pytest.raises(InputError, match="ki"):
+        plan_liftoff(s, f.positions_m, f.references_m, w.position_m, w.rotation,
+                     tensions_n=f.tensions_n, ki_per_s=0.0)
+    plan = plan_liftoff(s, f.positions_m, f.references_m, w.position_m, w.rotation,
+                        tensions_n=f.tensions_n)
+    # hand derivation: at t = 0 the motion is at rest with zero jerk, so E = A_P^-1 (w - K_I Z)
+    # has E'(0) = A_P^-1 w'(0) = 0: the references start at rest (one-sided differences
+    # gave 0.03 m/s on soft loops)
+    assert np.abs(plan.velocity_mps[0]).max() < 1e-4

@@ -121,6 +121,9 @@ def _stacked_mission(root):
     from test_liftoff import _stacked_ring
 
     d = _stacked_ring()
+    # stiffer than the default kp = kd = 1: with those the set-down's references (the
+    # integrators unloading 3 N through kp = 1 N/m) go 0.5 m below the floor, which fails
+    d["controller"] = {"model": "integral", "kp": 6.0, "kd": 4.0}
     d["liftoff"] = {"enabled": True}
     d["trajectory"] = {"rate_hz": 50}
     path = root / "stacked.yaml"
@@ -193,3 +196,72 @@ def test_liftoff_without_payload_inertia_is_refused_before_solving(tmp_path, cap
     rc = cli.main(["solve", str(path), "-o", str(out), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "payload.inertia" in err and "lift-off" in err and not out.exists()
+
+
+def _bar_mission(root, kp, kd):
+    from test_liftoff import _bar
+
+    d = _bar(kp, kd, waypoints=[{"t": 0.0, "position": [0, 0, 1.5]},
+                                {"t": 5.0, "position": [0.5, 0, 1.5]}],
+             liftoff={"enabled": True})
+    path = root / f"bar_{kp:g}.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+def test_whole_flight_fails_when_the_payload_lands_off_its_spot(tmp_path, capsys):
+    """Soft integral loop (kp = kd = ki = 1): the mission's references are not inverted, the
+    team overshoots the last waypoint (the loaded loop even grows slowly) and the payload is
+    set down 0.34 m from liftoff.json's end spot: the whole-flight simulation fails and solve
+    exits 1 naming both positions (it used to say "within limits" and exit 0). The set-down
+    references also go far below the floor, which fails the phase."""
+    out = tmp_path / "soft"
+    rc = cli.main(["solve", str(_bar_mission(tmp_path, 1.0, 1.0)), "-o", str(out), "--no-plot",
+                   "--simulate"])
+    cap = capsys.readouterr()
+    assert rc == 1
+    info = json.loads((out / "liftoff.json").read_text())
+    ss = json.loads((out / "sim" / "sim_summary.json").read_text())
+    err = ss["final"]["payload_position_error_m"]
+    assert err > 0.02 and not ss["success"]
+    assert "from its planned end spot (0.500, 0.000, 0.010) m" in cap.out + cap.err
+    # recomputed from the simulated series: the settled payload, against end.payload_m
+    sim = pd.read_csv(out / "sim" / "sim.csv")
+    tail = sim[sim["t"] >= sim["t"].iloc[-1] - 0.5]
+    p_end = tail[["payload_x", "payload_y", "payload_z"]].mean().to_numpy()
+    assert np.linalg.norm(p_end - info["end"]["payload_m"]) == pytest.approx(err, abs=1e-9)
+    assert info["ki_per_s"] == 1.0 and "simulate --ki must match" in cap.out
+    assert info["hold_before_setdown"]["decay_rate_per_s"] < 0      # grows: no hold helps
+    assert "below the floor" in info["setdown"]["message"]
+    assert info["setdown"]["min_reference_z_m"] < -0.01
+
+
+def test_stiffer_integral_loop_holds_then_lands_on_its_spot(tmp_path):
+    """kp = 6, kd = 4: the loaded loop decays (about 0.67/s), the set-down waits ln(50)/rate
+    at the last waypoint and the payload lands within 20 mm of its spot (without the hold:
+    6.2 mm, with it 0.1 mm); every rest_s mark is a time when trajectory.csv's references
+    are at rest."""
+    out = tmp_path / "stiff"
+    rc = cli.main(["solve", str(_bar_mission(tmp_path, 6.0, 4.0)), "-o", str(out), "--quiet",
+                   "--no-plot", "--simulate"])
+    assert rc == 0
+    info = json.loads((out / "liftoff.json").read_text())
+    hold = info["hold_before_setdown"]
+    assert hold["decay_rate_per_s"] > 0.3
+    assert hold["hold_s"] == pytest.approx(np.log(50) / hold["decay_rate_per_s"], abs=0.011)
+    traj = pd.read_csv(out / "trajectory.csv")
+    sd = traj[traj["phase"] == "setdown"]
+    t0 = info["setdown_s"][0]
+    held = sd[sd["t"] <= t0 + hold["hold_s"] - 1e-6]
+    assert held["t"].min() < t0 + 0.05
+    for _, g in held.groupby("drone"):                     # the references held in place
+        assert np.ptp(g[["x", "y", "z"]].to_numpy(), axis=0).max() < 1e-9
+    ss = json.loads((out / "sim" / "sim_summary.json").read_text())
+    assert ss["success"] and ss["final"]["payload_position_error_m"] < 0.02
+    # rest marks, against trajectory.csv's positions (central differences of the samples)
+    for _, g in traj.groupby("drone"):
+        t, x = g["t"].to_numpy(), g[["x", "y", "z"]].to_numpy()
+        v = np.gradient(x, t, axis=0, edge_order=2)
+        for m in info["rest_s"]:
+            k = int(np.argmin(np.abs(t - m)))
+            assert np.linalg.norm(v[k]) < 5e-3, (m, v[k])

@@ -205,7 +205,7 @@ def loaded_decay_rate_per_s(system: System, formation, ki_per_s: float = 1.0) ->
     from lmi import linearise, lumped_inertia
 
     c = system.controller
-    J = getattr(system.payload, "inertia", None)
+    J = getattr(system.payload, "inertia_kgm2", None)
     J = lumped_inertia(system.payload.mass_kg, system.payload.attachments_m) if J is None \
         else np.asarray(J, float)
     ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
