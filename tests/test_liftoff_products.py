@@ -237,9 +237,9 @@ def test_whole_flight_fails_when_the_payload_lands_off_its_spot(tmp_path, capsys
 
 
 def test_stiffer_integral_loop_holds_then_lands_on_its_spot(tmp_path):
-    """kp = 6, kd = 4: the loaded loop decays (about 0.67/s), the set-down waits ln(50)/rate
+    """kp = 6, kd = 4: the loaded loop decays (about 0.52/s), the set-down waits ln(50)/rate
     at the last waypoint and the payload lands within 20 mm of its spot (without the hold:
-    6.2 mm, with it 0.1 mm); every rest_s mark is a time when trajectory.csv's references
+    6.2 mm, with it 0.06 mm); every rest_s mark is a time when trajectory.csv's references
     are at rest."""
     out = tmp_path / "stiff"
     rc = cli.main(["solve", str(_bar_mission(tmp_path, 6.0, 4.0)), "-o", str(out), "--quiet",
