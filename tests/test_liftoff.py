@@ -303,3 +303,38 @@ def test_integral_plan_needs_a_positive_ki():
     # has E'(0) = A_P^-1 w'(0) = 0: the references start at rest (one-sided differences
     # gave 0.03 m/s on soft loops)
     assert np.abs(plan.velocity_mps[0]).max() < 1e-4
+
+
+def _two_stacks(dx):
+    """Two stacks of two drones each (0.1 m apart on the floor, the rise ending 1.0 and
+    1.7 m up; safe 0.6 m), ``dx`` apart; attachments below on the floor, 2 m cables."""
+    g0 = np.array([[0.0, 0.0], [0.1, 0.0], [dx, 0.0], [dx + 0.1, 0.0]])
+    b = np.column_stack([g0, [1.0, 1.7, 1.0, 1.7]])
+    a = np.column_stack([g0, np.zeros(4)])
+    return g0, b, a, np.full(4, 2.0), np.full((4, 4), 0.6)
+
+
+def test_far_pairs_left_out_of_the_spread_program_change_nothing(monkeypatch):
+    """Two stacks 5 m apart: the program leaves out the pairs across the stacks (they can
+    never conflict); its spots equal those of each stack spread on its own (a second
+    solve), and every pair of the sampled motion (floor, straight up, straight to b) keeps
+    its safe distance. A failed program names SLSQP's status."""
+    import formation_opt.liftoff._spots as sp
+
+    g0, b, a, L, safe = _two_stacks(5.0)
+    g, zs = sp.spread_spots(g0, b, a, L, 0.03, safe, 0.0)
+    for k in (slice(0, 2), slice(2, 4)):
+        g1, z1 = sp.spread_spots(g0[k], b[k], a[k], L[k], 0.03, safe[k, k], 0.0)
+        np.testing.assert_allclose(g[k], g1, atol=1e-5)
+        np.testing.assert_allclose(zs[k], z1, atol=1e-5)
+    s = np.linspace(0, 1, 101)[:, None, None]
+    top = np.column_stack([g, zs])
+    up = [np.column_stack([g, u * zs])[None] for u in np.linspace(0, 1, 51)]
+    path = np.concatenate(up + [(1 - s) * top[None] + s * b[None]])
+    iu, ju = np.triu_indices(4, 1)
+    d = np.linalg.norm(path[:, iu] - path[:, ju], axis=2).min(axis=0)
+    assert d.min() >= 0.6 - 0.002 - 1e-9                  # the end dip allowed at b
+    monkeypatch.setattr(sp, "_check", lambda *a, **k: False)
+    assert sp.spread_spots(g0, b, a, L, 0.03, safe, 0.0) is None
+    assert "SLSQP status" in sp.LAST_STATUS["message"]
+    assert "2 of 6 pairs constrained" in sp.LAST_STATUS["message"]

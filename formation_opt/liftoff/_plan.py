@@ -70,6 +70,8 @@ class LiftPlan:
         unless the spots were spread for the safe distances).
     stages_s : tuple of float
         Further times at which every drone is at rest (the end of the first rise stage).
+    spread_note : str
+        Why the floor spots were not spread when they had to be (the program's status).
     sideways_n : float
         Largest horizontal resultant of the planned cable forces while the payload is in the
         air (zero for a level formation; a tilted one's cables, turned level with the payload
@@ -93,6 +95,7 @@ class LiftPlan:
     sideways_n: float = 0.0
     spread_m: float = 0.0
     stages_s: tuple = ()
+    spread_note: str = ""
 
 
 def _ground_pose(system: System, payload_m, rotation, ground_z_m: float, contact_m: float):
@@ -380,7 +383,7 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     h = _grid_step(system, rate_hz)
     geo = (q_taut, q_wp, rise_s, tighten_s, pre, lift_s, h, rigid)
     t, pos, vel, acc, times = _motion(*geo, start, None, below, np.arange(n))
-    mid, spread_m = None, 0.0
+    mid, spread_m, spread_note = None, 0.0, ""
     safe = np.asarray(system.constraints.safe_distance_m, float)
     if spread and n > 1:
         # drones stacked above nearly the same floor spot start and rise straight up inside
@@ -391,8 +394,13 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         before = times[1]
         d0, ds0 = closest_pair(pos[t < before], t[t < before], safe)[:2]
         if d0 < ds0 - distance_tol_m:
+            from ._spots import LAST_STATUS
+
+            LAST_STATUS["message"] = ""
             safe_plan = _safe_rise(q_taut, p_g, L, slack_m, safe, ground_z_m, start)
-            if safe_plan is not None:
+            if safe_plan is None:
+                spread_note = LAST_STATUS["message"] or "the rise's end is too close to the floor"
+            else:
                 start2, mid2, below2, order = safe_plan
                 cand = _motion(*geo, start2, mid2, below2, order)
                 before2 = cand[4][1]
@@ -402,6 +410,9 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
                     t, pos, vel, acc, times = cand
                     start, mid, below = start2, mid2, below2
                     spread_m = float(np.linalg.norm(start[:, :2] - q_taut[:, :2], axis=1).max())
+                else:
+                    spread_note = (f"the spread spots' rise still brings a pair to {d1:.3f} m "
+                                   f"(safe {ds1:g} m)")
     taut_at, t_pre0, t_lift0, total = times[0], times[1], times[2], times[3]
     # cable forces: zero while slack, growing during the pre-tension (or, integral loop not
     # inverted, at the start of the lift), then the formation's scaled by the payload's
@@ -467,7 +478,8 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
         ra = ra + (dds / settle_s ** 2)[:, None, None] * miss
     return LiftPlan(t, rp, rv, ra, pg, quat_g, pos[0].copy(), taut_at, lift, kind,
                     drones_m=pos, forces_n=force, turn_s=turn, inverted=invert,
-                    sideways_n=sideways, spread_m=spread_m, stages_s=stages)
+                    sideways_n=sideways, spread_m=spread_m, stages_s=stages,
+                    spread_note=spread_note)
 
 
 def plan_setdown(system: System, drones_m, references_m, payload_m, rotation, **kw) -> LiftPlan:

@@ -19,7 +19,21 @@ of a large team) then start and rise inside each other's safe distance: on a 20-
   floor and at ``(g_i, z*_i)``, hence on all of stage B (the distance is convex along a
   segment and ``b_i`` is ``slack_m`` short of taut).
 
-The result is checked again on a fine sampling; ``None`` when the program finds no such spots.
+Only pairs that can conflict are constrained. Each spot may move at most ``travel`` per
+horizontal coordinate from its default ``g0_i`` (a bound of the program, ``travel`` = the
+largest safe distance + the margin), and ``g0_i`` is also the horizontal place of the rise's
+end ``b_i`` (straight below the taut place), so drone ``i`` stays within that box around
+``g0_i`` horizontally on the floor, in stage A and in stage B (a segment between two points
+of the box; in general the box grown by ``|g0_i - b_i|``). A pair whose defaults are farther
+apart than ``2 travel + safe + margin`` in x or in y can therefore never come closer than its safe distance and gets no rows (on the
+40-drone test ring of the tests' large teams, 528 of the 780 pairs remain). The result is
+checked again, every pair, on a fine sampling; ``None`` when the program finds no such spots
+(the reason, with SLSQP's status, in :data:`LAST_STATUS`).
+
+Shown to work up to 20 drones (the 20-drone ring: spots spread by up to 0.49 m, about 1 s);
+on the 40-drone ring SLSQP stops with status 8 (positive directional derivative in the line
+search) after 27 iterations, 15 s of CPU, and the lift-off fails on the safe distance with
+that status in its message.
 """
 
 from __future__ import annotations
@@ -29,6 +43,7 @@ import numpy as np
 N_SAMPLES = 9          # points of each pair's stage-B segment in the program (fine check: 201)
 HEIGHT_WEIGHT = 0.1    # weight of the height drop (b_z - z*)^2 against the spot moves
 END_DIP_M = 0.002     # accepted dip below a pair's end distance where its segment meets b
+LAST_STATUS = {"message": ""}   # why the last spread_spots returned None (for the message)
 
 
 def _check(g, zs, b, a, L, slack, safe, ground, margin_m, s_grid):
@@ -78,6 +93,12 @@ def spread_spots(g0, b, a, L, slack_m, safe_m, ground_z_m, margin_m: float = 0.0
 
     n = len(g0)
     iu, ju = np.triu_indices(n, 1)
+    # only pairs that can conflict (module doc): each spot within `travel` of its default
+    travel = float(np.max(safe_m)) + margin_m
+    off = np.abs(g0 - b[:, :2]).max(axis=1)     # zero when b is straight above g0 (liftoff)
+    cheb = np.abs(g0[iu] - g0[ju]).max(axis=1)
+    near = cheb <= 2 * travel + off[iu] + off[ju] + safe_m[iu, ju] + margin_m
+    iu, ju = iu[near], ju[near]
     ds2 = (safe_m[iu, ju] + margin_m) ** 2
     s = np.linspace(0.0, 1.0, N_SAMPLES + 1)[:-1]          # s = 1 is b, fixed
     Rm = L - slack_m
@@ -143,12 +164,18 @@ def spread_spots(g0, b, a, L, slack_m, safe_m, ground_z_m, margin_m: float = 0.0
     h2 = np.sum((g0 - a[:, :2]) ** 2, axis=1)
     z0 = np.minimum(b[:, 2], a[:, 2] + np.sqrt(np.maximum(Rm ** 2 - h2, 0.0)))
     x0 = np.concatenate([g0.ravel(), np.maximum(z0, ground_z_m)])
-    res = minimize(obj, x0, jac=obj_jac, method="SLSQP",
+    lo = np.concatenate([(g0 - travel).ravel(), np.full(n, -np.inf)])
+    hi = np.concatenate([(g0 + travel).ravel(), np.full(n, np.inf)])
+    res = minimize(obj, x0, jac=obj_jac, method="SLSQP", bounds=list(zip(lo, hi)),
                    constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
                    options={"maxiter": 300, "ftol": 1e-10})
     g, zs = unpack(res.x)
     fine = np.linspace(0.0, 1.0, 201)
+    LAST_STATUS["message"] = ""
     if not np.all(np.isfinite(res.x)) or not _check(
             g, zs, b, a, L, slack_m, safe_m, ground_z_m, 0.5 * margin_m, fine):
+        LAST_STATUS["message"] = (f"SLSQP status {res.status} ({res.message}) after {res.nit} "
+                                  f"iterations, {len(iu)} of {n * (n - 1) // 2} pairs "
+                                  "constrained; the result missed a safe distance or a reach")
         return None
     return g.copy(), zs.copy()

@@ -310,7 +310,8 @@ def validate(system: System, plan: LiftPlan, formation, *, hold_s: float = 3.0,
                     f"{'up from' if plan.kind == 'liftoff' else 'down to'} the floor straight "
                     "below its place in the formation, so drones stacked above nearly the same "
                     "floor spot fly inside each other's safe distance; the floor spots were not "
-                    "spread (none found within the cables' reach, or spread=False)")
+                    "spread (none found within the cables' reach, or spread=False"
+                    + (f": {plan.spread_note}" if plan.spread_note else "") + ")")
     elif sdmin < sdsafe - distance_tol_m:
         msg += (f"; simulated drones {names[si]} and {names[sj]} {sdmin:.3f} m apart at "
                 f"{st_d:.2f} s, closer than their safe distance {sdsafe:g} m (planned at least "
