@@ -30,10 +30,10 @@ apart than ``2 travel + safe + margin`` in x or in y can therefore never come cl
 checked again, every pair, on a fine sampling; ``None`` when the program finds no such spots
 (the reason, with SLSQP's status, in :data:`LAST_STATUS`).
 
-Shown to work up to 20 drones (the 20-drone ring: spots spread by up to 0.49 m, about 1 s);
+Shown to work up to 20 drones (the 20-drone ring: spots spread by up to 0.49 m, 0.3 s CPU);
 on the 40-drone ring SLSQP stops with status 8 (positive directional derivative in the line
-search) after 27 iterations, 15 s of CPU, and the lift-off fails on the safe distance with
-that status in its message.
+search) after 27 iterations, 13 s CPU (21 s with every pair constrained), and the lift-off
+fails on the safe distance with that status in its message.
 """
 
 from __future__ import annotations
