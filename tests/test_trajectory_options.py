@@ -205,9 +205,9 @@ def test_payload_yaw_and_min_jerk(tmp_path):
         np.testing.assert_allclose(np.degrees(yaw), w.rpy_deg[2], atol=1e-6)
 
 
-def test_branch_switch_is_flagged(tmp_path):
-    """The point-mass formation can turn freely about the vertical: a mission whose second
-    formation is another (equally cheap) azimuth cannot be reached continuously."""
+def _swapped_azimuth():
+    """Point-mass mission whose second formation is replaced by another (equally cheap)
+    azimuth: ``(system, solver, mission, swapped, f1)``."""
     d = fo.read_yaml(DATA / "point_mass_ch8.yaml")
     d["mission"] = {"waypoints": [{"t": 0, "position": [0, 0, 0.6]},
                                   {"t": 4, "position": [0.5, 0, 0.6]}]}
@@ -223,6 +223,26 @@ def test_branch_switch_is_flagged(tmp_path):
             break
     assert other is not None
     swapped = replace(mission, formations=[mission.formations[0], other])
+    return system, solver, mission, swapped, f1
+
+
+def _no_arrival(solver, f1):
+    """Make the solve at the last waypoint fail: no formation there continues the path."""
+    solve = solver.solve
+
+    def no_arrival(pos, R=None, **kw):
+        r = solve(pos, R, **kw)
+        at_end = np.allclose(pos, f1.position_m) and kw.get("refresh") == 0
+        return replace(r, success=False) if at_end else r
+
+    solver.solve = no_arrival
+
+
+def test_branch_switch_is_flagged(tmp_path):
+    """The point-mass formation can turn freely about the vertical: a mission whose second
+    formation is another (equally cheap) azimuth cannot be reached continuously."""
+    system, solver, mission, swapped, f1 = _swapped_azimuth()
+    other = swapped.formations[1]
     # the continuation arrives at the mission's own azimuth, not at the swapped one: the
     # formation it arrives at replaces the swapped one, and the trajectory is flyable
     rep = write_trajectories(system, swapped, tmp_path / "a", solver=solver)
@@ -234,19 +254,40 @@ def test_branch_switch_is_flagged(tmp_path):
     assert any("another branch" in w for w in rep.warnings)
     # when no formation at the waypoint continues the path (its solve fails here), the
     # switch is flagged
-    solve = solver.solve
-
-    def no_arrival(pos, R=None, **kw):
-        r = solve(pos, R, **kw)
-        at_end = np.allclose(pos, f1.position_m) and kw.get("refresh") == 0
-        return replace(r, success=False) if at_end else r
-
-    solver.solve = no_arrival
+    _no_arrival(solver, f1)
     rep = write_trajectories(system, swapped, tmp_path / "b", solver=solver)
     assert not rep.success
     sw = [v for v in rep.violations if v["check"] == "branch_switch"]
     assert sw and sw[0]["t_end"] <= rep.waypoint_times_s[-1] + 1e-9 and sw[0]["drones"]
     assert any("branch" in w for w in rep.warnings)
+
+
+def test_a_segment_broken_by_a_branch_switch_is_not_stretched(tmp_path):
+    """A branch switch breaks the path whatever its duration: the segment keeps the mission
+    file's 4 s (stretching it for the jump's thrust made it 11.3 s; a 6 s segment of a
+    50-drone ring became 304 s), and its fit error is put on the jump, not on too few pieces."""
+    system, solver, mission, swapped, f1 = _swapped_azimuth()
+    _no_arrival(solver, f1)
+    rep = write_trajectories(system, swapped, tmp_path, solver=solver)
+    assert not rep.success and rep.status is fo.Status.VERIFICATION_FAILED
+    sw = [v for v in rep.violations if v["check"] == "branch_switch"]
+    assert len(sw) == 1
+    # the planned waypoint times of the mission file (t: 0 and 4), nothing stretched
+    assert [w.t_s for w in system.waypoints] == [0, 4]
+    assert rep.stretched_segments == [] and rep.waypoint_times_s == [0.0, 4.0]
+    df = pd.read_csv(tmp_path / "rejected" / "trajectory.csv")
+    assert df["t"].max() == pytest.approx(4.0, abs=1e-9)
+    durations = pd.read_csv(tmp_path / "rejected" / "crazyswarm" / "uav1.csv")["Duration"]
+    assert durations.sum() == pytest.approx(4.0, abs=1e-9)
+    assert "stretched" not in rep.message and "branch_switch" in rep.message
+    text = " ".join(rep.warnings)
+    assert "no stretching for max_speed, max_accel or max_thrust was tried" in text
+    # the fit error (well above fit_tol: the cables jump) names the jumping drones
+    assert rep.max_fit_error_m > 0.01
+    assert "raise pieces_per_segment" not in text
+    fit = [w for w in rep.warnings if "polynomial fit error" in w]
+    assert len(fit) == 1 and "more pieces will not help" in fit[0]
+    assert all(name in fit[0] for name in sw[0]["drones"])
 
 
 def test_large_yaw_quaternions_continuous_and_yaw_unwrapped(tmp_path):

@@ -12,7 +12,8 @@ time, ``r_i(s(tau))``, is then approximated by degree-7 Hermite pieces (value, v
 acceleration and jerk matched at the piece knots, so C3 and exactly at rest at every waypoint
 for ``min_snap``; ``scipy.interpolate.BPoly.from_derivatives``, held as ``PPoly``). A segment is stretched (``T_k`` increased; later waypoints shift) when the
 reference would exceed ``max_speed`` or ``max_accel``, or a drone's quasi-static thrust plus
-``m_i a_i`` would exceed its thrust limit. The dense check of the result is in
+``m_i a_i`` would exceed its thrust limit, unless the formation jumps to another branch along
+it (the path is broken whatever the duration: it keeps its planned time). The dense check of the result is in
 :mod:`formation_opt.trajectory._output`.
 """
 
@@ -252,6 +253,12 @@ class Trajectory:
         return np.array([self.t0] + [f.t_start + f.T for f in self.segments])
 
 
+def _jump_names(system: System, path: SegmentPath) -> str:
+    """Names of the drones whose cables jump at the path's branch switches (in order)."""
+    idx = sorted({i for sw in path.switches for i in sw["drones"]})
+    return ", ".join(system.names[i] for i in idx)
+
+
 def _yaw_samples(paths: list[SegmentPath], opts: TrajectoryOptions, n: int) -> list[np.ndarray]:
     if opts.yaw_rad is not None:
         return [np.tile(opts.yaw_rad, (len(p.fit_s), 1)) for p in paths]
@@ -323,10 +330,14 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
     min_pieces = 2 if len(paths) == 1 else 1       # the one-piece trap: files need two rows
     fits: list[SegmentFit] = []
     stretched: list[dict] = []
+    # a segment whose formation jumps to another branch is broken whatever its duration: its
+    # speed, acceleration and thrust come from the jump, and stretching for them made a 6 s
+    # segment of a 50-drone ring 304 s long (past the dense-sample cap: a rate_hz error)
+    jumped = {p.index for p in paths if p.switches}
     for k, (p, T0) in enumerate(zip(paths, durations)):
         fit = fit_segment(system, p, yaws[k], float(mission.times_s[0]), float(T0), opts,
                           min_pieces=min_pieces)
-        if not hold:
+        if not hold and p.index not in jumped:
             T, limit = required_duration(system, fit, opts)
             if limit is not None:
                 fit.T, fit.limit = T, limit
@@ -354,11 +365,18 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
     settle = getattr(fits[-1], "settle", None)
     references = join([f.in_seconds() for f in fits] + ([settle] if settle is not None else []))
     warnings: list[str] = []
-    worst_fit = max(f.fit_error for f in fits)
-    if worst_fit > opts.fit_tol:
-        k = int(np.argmax([f.fit_error for f in fits]))
-        warnings.append(f"segment {k}: polynomial fit error {worst_fit * 1000:.2g} mm exceeds "
-                        f"fit_tol ({opts.fit_tol * 1000:.2g} mm); raise pieces_per_segment")
+    tol_mm = opts.fit_tol * 1000
+    for f in fits:                   # on a broken segment the jump, not the pieces, is the cause
+        if f.path.index in jumped and f.fit_error > opts.fit_tol:
+            warnings.append(f"segment {f.path.index}: polynomial fit error "
+                            f"{f.fit_error * 1000:.2g} mm exceeds fit_tol ({tol_mm:.2g} mm) "
+                            f"because the formation jumps to another branch "
+                            f"({_jump_names(system, f.path)}); more pieces will not help")
+    whole = [f.fit_error if f.path.index not in jumped else 0.0 for f in fits]
+    if max(whole) > opts.fit_tol:
+        k = int(np.argmax(whole))
+        warnings.append(f"segment {k}: polynomial fit error {whole[k] * 1000:.2g} mm exceeds "
+                        f"fit_tol ({tol_mm:.2g} mm); raise pieces_per_segment")
     if opts.dynamic and not hold and broken:
         warnings.append(f"dynamic formations skipped: the quasi-static path already breaks "
                         f"(a branch switch or a failed formation in segment"
@@ -375,11 +393,15 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
         if info.get("cause") in ("altitude", "no_smooth_path", "bounds"):
             warnings.append(f"segment {info['segment']}: the spline through the formations "
                             f"{spline_problem(info)} and was kept: {info['reason']}")
-    for p in paths:
+    for p, T0 in zip(paths, durations):
         for sw in p.switches:
             names = ", ".join(system.names[i] for i in sw["drones"])
             warnings.append(f"segment {p.index}: the formation changes branch between s = "
                             f"{sw['s'][0]:.3g} and {sw['s'][1]:.3g} ({names})")
+        if p.switches and not hold:
+            warnings.append(f"segment {p.index}: not stretched (it keeps its planned "
+                            f"{float(T0):.3g} s): the path is broken by the branch switch, so no "
+                            f"stretching for max_speed, max_accel or max_thrust was tried")
     timings = {"continuation": t_smooth - t_cont,
                "fitting": time.perf_counter() - t_fit - (t_dyn_end - t_dyn)}
     if smoothed:
