@@ -238,10 +238,25 @@ def _no_arrival(solver, f1):
     solver.solve = no_arrival
 
 
-def test_branch_switch_is_flagged(tmp_path):
+def _record_titles(monkeypatch):
+    """Write each trajectory figure's titles (suptitle and axes titles) as text instead of
+    the PNG, in this process, to read back what a reader of the figure would see."""
+    from formation_opt.trajectory import _output
+
+    def titles(path, fig, **kw):
+        text = [fig.get_suptitle()] + [a.get_title() for a in fig.axes]
+        with open(path, "w") as fh:
+            fh.write("\n".join(t for t in text if t))
+
+    monkeypatch.setenv("FORMATION_OPT_BACKGROUND", "0")
+    monkeypatch.setattr(_output, "atomic_savefig", titles)
+
+
+def test_branch_switch_is_flagged(tmp_path, monkeypatch):
     """The point-mass formation can turn freely about the vertical: a mission whose second
     formation is another (equally cheap) azimuth cannot be reached continuously."""
     system, solver, mission, swapped, f1 = _swapped_azimuth()
+    _record_titles(monkeypatch)
     other = swapped.formations[1]
     # the continuation arrives at the mission's own azimuth, not at the swapped one: the
     # formation it arrives at replaces the swapped one, and the trajectory is flyable
@@ -252,6 +267,9 @@ def test_branch_switch_is_flagged(tmp_path):
     assert np.abs(arrival.positions_m - f1.positions_m).max() < 1e-4
     assert arrival.cost_w == pytest.approx(other.cost_w, rel=1e-6)      # equally cheap
     assert any("another branch" in w for w in rep.warnings)
+    for name in ("trajectory_3d.png", "trajectory_time.png", "power.png"):   # flyable
+        text = (tmp_path / "a" / name).read_text()
+        assert text and "rejected" not in text and "NOT FLYABLE" not in text
     # when no formation at the waypoint continues the path (its solve fails here), the
     # switch is flagged
     _no_arrival(solver, f1)
@@ -262,14 +280,18 @@ def test_branch_switch_is_flagged(tmp_path):
     assert any("branch" in w for w in rep.warnings)
 
 
-def test_a_segment_broken_by_a_branch_switch_is_not_stretched(tmp_path):
+def test_a_segment_broken_by_a_branch_switch_is_not_stretched(tmp_path, monkeypatch):
     """A branch switch breaks the path whatever its duration: the segment keeps the mission
     file's 4 s (stretching it for the jump's thrust made it 11.3 s; a 6 s segment of a
     50-drone ring became 304 s), and its fit error is put on the jump, not on too few pieces."""
     system, solver, mission, swapped, f1 = _swapped_azimuth()
     _no_arrival(solver, f1)
+    _record_titles(monkeypatch)
     rep = write_trajectories(system, swapped, tmp_path, solver=solver)
     assert not rep.success and rep.status is fo.Status.VERIFICATION_FAILED
+    # the figures (kept beside rejected/) say in their titles that the trajectory is rejected
+    for name in ("trajectory_3d.png", "trajectory_time.png", "power.png"):
+        assert "(rejected: NOT FLYABLE)" in (tmp_path / name).read_text()
     sw = [v for v in rep.violations if v["check"] == "branch_switch"]
     assert len(sw) == 1
     # the planned waypoint times of the mission file (t: 0 and 4), nothing stretched

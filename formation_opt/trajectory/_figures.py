@@ -17,6 +17,14 @@ from ..model import attachment_points
 from ._build import Trajectory
 
 FIGURES = ("trajectory_3d.png", "trajectory_time.png", "power.png")
+REJECTED_TITLE = "(rejected: NOT FLYABLE)"   # appended to the titles of a rejected trajectory
+
+
+def _title(text: str, rejected: bool, sep: str = " ") -> str:
+    """A figure title, marked when the dense check rejected the trajectory (the figures are
+    kept beside ``rejected/`` and must not be taken for a flyable trajectory's); ``sep``
+    ``"\\n"`` puts the mark on its own line where the title fills the width."""
+    return text + sep + REJECTED_TITLE if rejected else text
 
 
 def _waypoint_lines(ax, times_s) -> None:
@@ -35,12 +43,13 @@ def _team(traj: Trajectory) -> tuple:
     return sysm, sysm.names, sysm.n, sysm.n > SMALL_TEAM, drone_colors(sysm.n)
 
 
-def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray]):
+def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray], *, rejected: bool = False):
     """trajectory_3d.png: payload, references, predicted drones, cables at the waypoints.
 
     ``pl`` holds the sampled mission: ``t`` (T,), ``pos`` (T, 3) payload, ``ref`` / ``q`` /
     ``vel`` (T, n, 3) references, predicted drones and reference velocities, ``yaw`` (T, n)
     and ``thrust`` (T, n) in N (the same for :func:`figure_time` and :func:`figure_power`).
+    ``rejected``: the dense check failed; the title says so (also for the other two figures).
     Returns a matplotlib Figure (no pyplot).
     """
     from matplotlib.figure import Figure
@@ -80,13 +89,14 @@ def figure_3d(traj: Trajectory, pl: dict[str, np.ndarray]):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title("References (solid, dots), predicted drones (dashed, x), cables at waypoints")
+    ax.set_title(_title("References (solid, dots), predicted drones (dashed, x), cables at "
+                        "waypoints", rejected, "\n"))
     if large:
         drone_colorbar(fig, names, colors, cax=fig.add_axes((0.88, 0.15, 0.018, 0.7)))
     return fig
 
 
-def figure_time(traj: Trajectory, pl: dict[str, np.ndarray]):
+def figure_time(traj: Trajectory, pl: dict[str, np.ndarray], *, rejected: bool = False):
     """trajectory_time.png: position, velocity, yaw, yaw rate and thrust fraction against t."""
     from matplotlib.figure import Figure
     from matplotlib.ticker import MaxNLocator
@@ -125,12 +135,12 @@ def figure_time(traj: Trajectory, pl: dict[str, np.ndarray]):
         drone_colorbar(fig, names, colors, cax=fig.add_axes((0.92, 0.07, 0.012, 0.87)))
     else:
         axs[0, 0].legend(fontsize=7)
-    fig.suptitle("Drone references: position, velocity, yaw; thrust fraction (waypoints: grey "
-                 "lines, dotted: 80 %)")
+    fig.suptitle(_title("Drone references: position, velocity, yaw; thrust fraction (waypoints: "
+                        "grey lines, dotted: 80 %)", rejected))
     return fig
 
 
-def figure_power(traj: Trajectory, pl: dict[str, np.ndarray]):
+def figure_power(traj: Trajectory, pl: dict[str, np.ndarray], *, rejected: bool = False):
     """power.png: total and per-drone power along the mission."""
     from matplotlib.figure import Figure
 
@@ -156,6 +166,6 @@ def figure_power(traj: Trajectory, pl: dict[str, np.ndarray]):
     ax_tot.set_ylabel("total [W]")
     ax.set_ylabel("per drone [W]")
     ax.set_xlabel("t [s]")
-    ax_tot.set_title(r"Power along the mission, $\xi_i\,\|\mu_i + m_i a_i\|^{1.5}$ "
-                     "(quasi-static thrust plus m a)")
+    ax_tot.set_title(_title(r"Power along the mission, $\xi_i\,\|\mu_i + m_i a_i\|^{1.5}$ "
+                            "(quasi-static thrust plus m a)", rejected))
     return fig

@@ -571,13 +571,14 @@ def planned_files(system: System, opts) -> list[str]:
     return names + list(FIGURE_FILES)
 
 
-def _figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_time: Path,
-             path_power: Path) -> None:
+def _figures(traj: Trajectory, pl: dict[str, np.ndarray], rejected: bool, path_3d: Path,
+             path_time: Path, path_power: Path) -> None:
     """Draw the three trajectory figures (:data:`FIGURES`, built in
-    :mod:`~formation_opt.trajectory._figures`) into the given paths."""
-    atomic_savefig(path_3d, figure_3d(traj, pl), dpi=100)
-    atomic_savefig(path_time, figure_time(traj, pl), dpi=100)
-    atomic_savefig(path_power, figure_power(traj, pl), dpi=100)
+    :mod:`~formation_opt.trajectory._figures`) into the given paths; ``rejected`` marks their
+    titles."""
+    atomic_savefig(path_3d, figure_3d(traj, pl, rejected=rejected), dpi=100)
+    atomic_savefig(path_time, figure_time(traj, pl, rejected=rejected), dpi=100)
+    atomic_savefig(path_power, figure_power(traj, pl, rejected=rejected), dpi=100)
 
 
 # --------------------------------------------------------------------------- entry point
@@ -728,7 +729,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     t_fig = time.perf_counter()
     if plot:
         pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
-        out.stage_later(FIGURES, functools.partial(_figures, traj, pl))
+        out.stage_later(FIGURES, functools.partial(_figures, traj, pl, not ok))
     figures_s = time.perf_counter() - t_fig
     for name, frames in (("trajectory.csv", (_trajectory_frame(traj, tc, smp)
                                              for tc, smp in samples())),
