@@ -301,7 +301,8 @@ def test_a_segment_broken_by_a_branch_switch_is_not_stretched(tmp_path, monkeypa
     assert df["t"].max() == pytest.approx(4.0, abs=1e-9)
     durations = pd.read_csv(tmp_path / "rejected" / "crazyswarm" / "uav1.csv")["Duration"]
     assert durations.sum() == pytest.approx(4.0, abs=1e-9)
-    assert "stretched" not in rep.message and "branch_switch" in rep.message
+    assert "branch_switch" in rep.message and "segment stretched" not in rep.message
+    assert "segment 0 not stretched (no stretching tried: the path is broken" in rep.message
     text = " ".join(rep.warnings)
     assert "no stretching for max_speed, max_accel or max_thrust was tried" in text
     # the fit error (well above fit_tol: the cables jump) names the jumping drones

@@ -13,8 +13,8 @@ acceleration and jerk matched at the piece knots, so C3 and exactly at rest at e
 for ``min_snap``; ``scipy.interpolate.BPoly.from_derivatives``, held as ``PPoly``). A segment is stretched (``T_k`` increased; later waypoints shift) when the
 reference would exceed ``max_speed`` or ``max_accel``, or a drone's quasi-static thrust plus
 ``m_i a_i`` would exceed its thrust limit, unless the formation jumps to another branch along
-it (the path is broken whatever the duration: it keeps its planned time). The dense check of the result is in
-:mod:`formation_opt.trajectory._output`.
+it (the path is broken whatever the duration: it keeps its planned time). The dense check of
+the result is in :mod:`formation_opt.trajectory._output`.
 """
 
 from __future__ import annotations

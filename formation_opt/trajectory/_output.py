@@ -587,6 +587,15 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
+def _unstretched_text(traj: Trajectory) -> str:
+    """The segments not stretched because a branch switch breaks them (:mod:`._build`)."""
+    broken = [] if traj.hold else [f.path.index for f in traj.segments if f.path.switches]
+    if not broken:
+        return ""
+    return (f"; segment{'s' if len(broken) > 1 else ''} {', '.join(map(str, broken))} not "
+            f"stretched (no stretching tried: the path is broken by a branch switch)")
+
+
 def _smoothed_text(smoothed: list[dict]) -> str:
     done = [d for d in smoothed if d["smooth"]]
     if not done:
@@ -754,6 +763,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
            ("verified at every sample" if ok else
             f"{_count(total, 'violation')} ({', '.join(checks)})") +
            (f"; {_count(len(traj.stretched), 'segment')} stretched" if traj.stretched else "") +
+           _unstretched_text(traj) +
            _smoothed_text(traj.smoothed))
     if diagnosis:
         msg += "; " + "; ".join(d["text"] for d in diagnosis[:3])
