@@ -571,19 +571,29 @@ def planned_files(system: System, opts) -> list[str]:
     return names + list(FIGURE_FILES)
 
 
-def _figures(traj: Trajectory, pl: dict[str, np.ndarray], path_3d: Path, path_time: Path,
-             path_power: Path) -> None:
+def _figures(traj: Trajectory, pl: dict[str, np.ndarray], rejected: bool, path_3d: Path,
+             path_time: Path, path_power: Path) -> None:
     """Draw the three trajectory figures (:data:`FIGURES`, built in
-    :mod:`~formation_opt.trajectory._figures`) into the given paths."""
-    atomic_savefig(path_3d, figure_3d(traj, pl), dpi=100)
-    atomic_savefig(path_time, figure_time(traj, pl), dpi=100)
-    atomic_savefig(path_power, figure_power(traj, pl), dpi=100)
+    :mod:`~formation_opt.trajectory._figures`) into the given paths; ``rejected`` marks their
+    titles."""
+    atomic_savefig(path_3d, figure_3d(traj, pl, rejected=rejected), dpi=100)
+    atomic_savefig(path_time, figure_time(traj, pl, rejected=rejected), dpi=100)
+    atomic_savefig(path_power, figure_power(traj, pl, rejected=rejected), dpi=100)
 
 
 # --------------------------------------------------------------------------- entry point
 def _count(n: int, noun: str) -> str:
     """``"1 segment"``, ``"3 segments"``: a count with its noun in agreement."""
     return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def _unstretched_text(traj: Trajectory) -> str:
+    """The segments not stretched because a branch switch breaks them (:mod:`._build`)."""
+    broken = [] if traj.hold else [f.path.index for f in traj.segments if f.path.switches]
+    if not broken:
+        return ""
+    return (f"; segment{'s' if len(broken) > 1 else ''} {', '.join(map(str, broken))} not "
+            f"stretched (no stretching tried: the path is broken by a branch switch)")
 
 
 def _smoothed_text(smoothed: list[dict]) -> str:
@@ -728,7 +738,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
     t_fig = time.perf_counter()
     if plot:
         pl = {k: np.concatenate([p[k] for p in plot_parts]) for k in plot_parts[0]}
-        out.stage_later(FIGURES, functools.partial(_figures, traj, pl))
+        out.stage_later(FIGURES, functools.partial(_figures, traj, pl, not ok))
     figures_s = time.perf_counter() - t_fig
     for name, frames in (("trajectory.csv", (_trajectory_frame(traj, tc, smp)
                                              for tc, smp in samples())),
@@ -753,6 +763,7 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
            ("verified at every sample" if ok else
             f"{_count(total, 'violation')} ({', '.join(checks)})") +
            (f"; {_count(len(traj.stretched), 'segment')} stretched" if traj.stretched else "") +
+           _unstretched_text(traj) +
            _smoothed_text(traj.smoothed))
     if diagnosis:
         msg += "; " + "; ".join(d["text"] for d in diagnosis[:3])
