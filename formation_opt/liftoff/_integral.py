@@ -39,29 +39,11 @@ DELAY_EPS_S = 1e-4     # neighbour delays below this are instantaneous (as in th
 
 def _gains(system: System):
     """``A_P``, ``A_D`` (3n, 3n) with instantaneous neighbour terms, delayed ones ``C_p``,
-    ``C_d`` (n, 3, 3n), and which drones' neighbour terms are delayed."""
-    c = system.controller
-    n = system.n
-    delayed = np.asarray(c.delay_s, float) >= DELAY_EPS_S
-    AP = np.zeros((3 * n, 3 * n))
-    AD = np.zeros((3 * n, 3 * n))
-    Cp = np.zeros((n, 3, 3 * n))
-    Cd = np.zeros((n, 3, 3 * n))
-    for i in range(n):
-        si = slice(3 * i, 3 * i + 3)
-        AP[si, si] = c.kp[i] + c.kp_coupling[i].sum(axis=0)
-        AD[si, si] = c.kd[i] + c.kd_coupling[i].sum(axis=0)
-        for j in range(n):
-            if j == i:
-                continue
-            sj = slice(3 * j, 3 * j + 3)
-            if delayed[i]:
-                Cp[i, :, sj] = c.kp_coupling[i, j]
-                Cd[i, :, sj] = c.kd_coupling[i, j]
-            else:
-                AP[si, sj] -= c.kp_coupling[i, j]
-                AD[si, sj] -= c.kd_coupling[i, j]
-    return AP, AD, Cp, Cd, delayed
+    ``C_d`` (n, 3, 3n), and which drones' neighbour terms are delayed (the same matrices as the
+    dynamic references' inversion)."""
+    from ..trajectory import controller_matrices
+
+    return controller_matrices(system)
 
 
 def _at(X: np.ndarray, t: np.ndarray, tq: float) -> np.ndarray:

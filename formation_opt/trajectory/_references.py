@@ -52,7 +52,10 @@ def largest_step_s(controller: Controller, default_s: float) -> float:
     return float(min(default_s, d.min())) if d.size else float(default_s)
 
 
-def _matrices(system: System):
+def controller_matrices(system: System):
+    """The controller law's gain matrices: ``A_P``, ``A_D`` (3n, 3n) with the instantaneous
+    neighbour terms, the delayed ones ``C_p``, ``C_d`` (n, 3, 3n), and which drones' neighbour
+    terms are delayed (delay of at least :data:`DELAY_EPS_S`), shape (n,)."""
     c = system.controller
     n = system.n
     delayed = np.asarray(c.delay_s, float) >= DELAY_EPS_S
@@ -140,7 +143,7 @@ def reference_errors(system: System, t, velocities_mps, accels_mps2, forces_n,
     if N > 1 and np.diff(t).max() > largest_step_s(system.controller, np.inf) * (1 + 1e-9):
         raise ValueError("grid steps exceed the smallest delay")
     c = system.controller
-    AP, AD, Cp, Cd, delayed = _matrices(system)
+    AP, AD, Cp, Cd, delayed = controller_matrices(system)
     L = AP.copy()
     for i in range(n):
         L[3 * i:3 * i + 3] -= Cp[i]
