@@ -14,6 +14,16 @@ import formation_opt as fo
 from conftest import ring_team_data
 
 
+@pytest.fixture(autouse=True)
+def python_sigint_handler():
+    """Python's own Ctrl-C handler for each test, whatever the suite was started under (a
+    command started in the background by a non-interactive shell inherits SIGINT ignored, and
+    Python then keeps it ignored: no Ctrl-C reaches it, and none is expected to)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 def test_ctrl_c_inside_ipopt_stops_the_multistart():
     system = fo.system_from_dict(ring_team_data(16), source="ring16.yaml")
     sol = fo.FormationSolver(system, fo.SolverOptions(seed=0))
