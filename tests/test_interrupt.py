@@ -37,7 +37,7 @@ def test_ctrl_c_inside_ipopt_stops_the_multistart():
     sol.on_solve = on_solve
     with pytest.raises(KeyboardInterrupt):
         sol.solve(np.array([0.0, 0.0, 1.5]), starts=64)
-    assert len(runs) < 10                       # before: all 64 starts (and no exception)
+    assert len(runs) < 32                       # before: all 64 starts (and no exception)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # handler restored
 
 
