@@ -34,8 +34,6 @@ from scipy.linalg import expm
 
 from ..model import System
 
-DELAY_EPS_S = 1e-4     # neighbour delays below this are instantaneous (as in the inversion)
-
 
 def _gains(system: System):
     """``A_P``, ``A_D`` (3n, 3n) with instantaneous neighbour terms, delayed ones ``C_p``,
@@ -64,7 +62,7 @@ def integral_errors(system: System, t, velocities_mps, accels_mps2, forces_n,
     system : System
     t : ndarray, shape (N,)
         Uniform increasing times, the step at most the smallest delay of at least
-        :data:`DELAY_EPS_S`; the motion is at rest at and before ``t[0]``.
+        :data:`~formation_opt.trajectory._references.DELAY_EPS_S`; the motion is at rest at and before ``t[0]``.
     velocities_mps, accels_mps2 : ndarray, shape (N, n, 3)
         Planned drone velocities and accelerations.
     forces_n : ndarray, shape (N, n, 3)

@@ -20,7 +20,6 @@ from ._geometry import closest_pair
 
 # min-snap rest-to-rest law s(tau) and its first two derivatives
 _S = np.array([0, 0, 0, 0, 35, -84, 70, -20], float)
-DELAY_EPS_S = 1e-4     # delays below this do not bound the grid step (as in the inversion)
 SETTLE_WARN_M = 0.005  # largest reference change blended out at the end
 SETTLE_INTEGRAL_M = 5e-4  # model integral: rest until the references are this close to the end
 SETTLE_MAX_S = 60.0    # ... for at most this long
@@ -108,12 +107,6 @@ def _ground_pose(system: System, payload_m, rotation, ground_z_m: float, contact
     pg = np.array([payload_m[0], payload_m[1], ground_z_m + contact_m - lowest], float)
     half = np.radians(yaw) / 2
     return pg, Rg, np.array([np.cos(half), 0.0, 0.0, np.sin(half)])
-
-
-def _grid_step(system: System, rate_hz: float) -> float:
-    d = np.asarray(system.controller.delay_s, float)
-    d = d[d >= DELAY_EPS_S]
-    return float(min(1.0 / rate_hz, d.min())) if d.size else 1.0 / rate_hz
 
 
 def _fly(system: System, t, q, qd, qdd, f, invert: bool, ki_per_s: float = 1.0):
@@ -380,7 +373,9 @@ def plan_liftoff(system: System, drones_m, references_m, payload_m, rotation, *,
     # drones would rise before their cables carry the payload. Integral loop flown without
     # inversion (references = motion): no pause, the integrators take the load during the lift.
     pre = 0.0 if system.controller.model == "integral" and not invert else pretension_s
-    h = _grid_step(system, rate_hz)
+    from ..trajectory import largest_step_s  # (the dynamic references' grid rule)
+
+    h = largest_step_s(system.controller, 1.0 / rate_hz)
     geo = (q_taut, q_wp, rise_s, tighten_s, pre, lift_s, h, rigid)
     t, pos, vel, acc, times = _motion(*geo, start, None, below, np.arange(n))
     mid, spread_m, spread_note = None, 0.0, ""

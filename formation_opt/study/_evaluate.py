@@ -148,37 +148,31 @@ def failure_task(raw_after: dict, source: str, waypoints: tuple, solver_opts: di
         no_rest = f"not computed: {exc.message}"
     for k, res in results:
         refs, pos, rot, cost = by_k[k]
+        row = {"failed_drone": failed_name, "waypoint": k, "holdable": bool(res.success),
+               "status": res.status.value, "message": res.message,
+               "cost_w": res.cost_w if res.success else float("nan"), "cost_before_w": cost}
+        tol = {"rest_distance_tol_m": float(distance_tol_m)}
         if no_rest is not None:
-            rows.append({"failed_drone": failed_name, "waypoint": k, "holdable": bool(res.success),
-                         "status": res.status.value, "message": res.message,
-                         "cost_w": res.cost_w if res.success else float("nan"),
-                         "cost_before_w": cost, "survivable_at_rest": False,
-                         "rest_converged": False, "rest_payload_shift_m": float("nan"),
+            rows.append({**row, "survivable_at_rest": False, "rest_converged": False,
+                         "rest_payload_shift_m": float("nan"),
                          "rest_max_thrust_fraction": float("nan"),
-                         "rest_min_distance_m": float("nan"), "rest_n_slack": 0,
-                         "rest_distance_tol_m": float(distance_tol_m), "rest_broken": no_rest})
+                         "rest_min_distance_m": float("nan"), "rest_n_slack": 0, **tol,
+                         "rest_broken": no_rest})
             continue
         e = forward_statics(system, np.asarray(refs)[keep], initial_rotation=rot)
         frac = np.linalg.norm(e.thrusts_n[0], axis=1) / system.max_thrusts_n
-        dist = _min_distance(e.positions_m[0])
         ds = system.constraints.safe_distance_m
         iu = np.triu_indices(system.n, 1)
         gap = np.linalg.norm(e.positions_m[0][:, None] - e.positions_m[0][None], axis=2)[iu] - ds[iu]
         dmin_ok = bool(np.all(gap >= -distance_tol_m))   # simulate's test: margin < -tol breaks
         old_com = e.payload_position_m[0] - e.payload_rotation[0] @ np.asarray(com_shift_m, float)
-        shift = float(np.linalg.norm(old_com - pos))
         broke = [what for what, bad in (("not settled", not e.success[0]),
                                         ("thrust", frac.max() > 1.0),
                                         ("safe_distance", not dmin_ok)) if bad]
-        survivable = not broke
-        rows.append({"failed_drone": failed_name, "waypoint": k, "holdable": bool(res.success),
-                     "status": res.status.value, "message": res.message,
-                     "cost_w": res.cost_w if res.success else float("nan"),
-                     "cost_before_w": cost,
-                     "survivable_at_rest": survivable, "rest_converged": bool(e.success[0]),
-                     "rest_payload_shift_m": shift,
+        rows.append({**row, "survivable_at_rest": not broke,
+                     "rest_converged": bool(e.success[0]),
+                     "rest_payload_shift_m": float(np.linalg.norm(old_com - pos)),
                      "rest_max_thrust_fraction": float(frac.max()),
-                     "rest_min_distance_m": dist, "rest_n_slack": int(e.slack[0].sum()),
-                     "rest_distance_tol_m": float(distance_tol_m),
-                     "rest_broken": ", ".join(broke)})
+                     "rest_min_distance_m": _min_distance(e.positions_m[0]),
+                     "rest_n_slack": int(e.slack[0].sum()), **tol, "rest_broken": ", ".join(broke)})
     return rows

@@ -17,12 +17,12 @@ from ._output import (
     stale_trajectory_outputs,
     write_trajectories,
 )
-from ._references import controller_matrices, reference_errors
+from ._references import controller_matrices, largest_step_s, reference_errors
 
 __all__ = [
     "TrajectoryOptions", "parse_options", "TrajectoryReport", "write_trajectories",
     "stale_trajectory_outputs", "planned_files", "planned_solves", "sample", "read_crazyswarm", "write_crazyswarm",
     "DynamicSettings", "dynamic_settings", "check_dynamic_inputs", "reference_errors",
-    "controller_matrices",
+    "controller_matrices", "largest_step_s",
     "safe_name",
 ]
