@@ -6,6 +6,11 @@ legend names the payload, the predicted drones and the references. The top view 
 safe-distance circles (radius d_s/2) of one waypoint only: the one whose closest pair is
 nearest to its safe distance.
 
+The payload is drawn as its outline (:func:`payload_outline`: the convex hull of the attachment
+points in the payload's plane, so a grid of attachments is a rectangle, not a zig-zag in drone
+order) and its centre as a square; when some attachment points are off the outline (a grid's
+inner ones), every attachment point is also marked with a dot.
+
 Drone colours (:func:`drone_colors`, shared with the trajectory figures): a team of up to
 :data:`SMALL_TEAM` drones gets matplotlib's ten distinct default colours and a legend naming
 every drone; a larger team gets one colour per drone from a perceptually ordered colormap
@@ -87,6 +92,58 @@ def equal_aspect_3d(ax, points: np.ndarray, nbins: int = 5) -> None:
         axis.set_major_locator(MaxNLocator(nbins))
 
 
+OUTLINE_REL_TOL = 1e-9   # spread below this fraction of the largest: a degenerate direction
+
+
+def payload_outline(attachments_m: np.ndarray) -> np.ndarray:
+    """Indices of the attachment points on the payload's outline, in order around it.
+
+    The outline is the convex hull of the attachment points in the payload's plane: the plane
+    through their centroid spanned by their two principal directions (the plane of a plate's
+    attachments, whatever its height in the payload frame), computed with
+    ``scipy.spatial.ConvexHull`` on the 2-D coordinates in that plane. Interior points (a grid's
+    inner attachments) and points on a side between two corners are left out.
+
+    Parameters
+    ----------
+    attachments_m : ndarray, shape (n, 3)
+        ``r_i`` in the payload frame (``Payload.attachments_m``).
+
+    Returns
+    -------
+    ndarray of int, shape (m,)
+        Point indices, counter-clockwise seen from the plane normal with a non-negative
+        payload-frame z (seen from above for a level payload), starting at the lowest index.
+        Degenerate payloads: one index when every point coincides (a point mass, or a single
+        cable), the two extreme points when they lie on one line (two attachments, a bar).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    r = np.asarray(attachments_m, float).reshape(-1, 3)
+    if len(r) == 0:
+        return np.zeros(0, dtype=int)
+    c = r - r.mean(axis=0)
+    _, s, vt = np.linalg.svd(c, full_matrices=False)
+    scale = float(s[0]) if len(s) else 0.0
+    if scale <= OUTLINE_REL_TOL * max(1.0, float(np.abs(r).max())):
+        return np.zeros(1, dtype=int)                    # one point (a point mass)
+    u, v = vt[0], vt[1] if len(vt) > 1 else np.zeros(3)
+    if np.cross(u, v) @ np.array([0.0, 0.0, 1.0]) < 0:
+        v = -v                                          # counter-clockwise seen from +z
+    xy = c @ np.stack([u, v]).T
+    idx = None
+    if len(r) >= 3 and s[1] > OUTLINE_REL_TOL * scale:
+        try:
+            idx = ConvexHull(xy).vertices               # counter-clockwise in 2-D (scipy)
+        except QhullError:                              # numerically on one line
+            idx = None
+    if idx is None:                                     # on one line: its two extreme points
+        idx = np.array([int(np.argmin(xy[:, 0])), int(np.argmax(xy[:, 0]))])
+        return np.sort(idx)
+    idx = np.asarray(idx, dtype=int)
+    return np.roll(idx, -int(np.argmin(idx)))
+
+
 def grouped_labels(xy: np.ndarray, tol: float = 0.01) -> list[tuple[np.ndarray, str]]:
     """``wpK`` labels, one per distinct place: waypoints within ``tol`` share one label."""
     groups: list[tuple[np.ndarray, list[int]]] = []
@@ -132,13 +189,21 @@ def plot_formations(system: System, mission: MissionResult):
     th = np.linspace(0, 2 * np.pi, 60)
     circled = tightest_waypoint(system, mission)
     # One artist per series (payload outlines, payload centres, each drone's cables, positions
-    # and references), NaN-separated: the picture of one artist per waypoint and drone, drawn
+    # and references, the attachment points), NaN-separated: the picture of one artist per waypoint and drone, drawn
     # in a fraction of the time. Scatters are not depth-shaded (single points never were).
     nan = np.full((1, 3), np.nan)
+    hull = payload_outline(system.payload.attachments_m)
+    ring = np.append(hull, hull[0]) if len(hull) > 2 else hull   # a polygon closes
+    # the attachment points get markers when some are off the outline (a grid's inner ones);
+    # otherwise the outline's corners are the attachment points, drawn as they always were
+    att = system.payload.attachments_m
+    marked = bool(np.linalg.norm(att[:, None] - att[hull][None], axis=2).min(axis=1).max() > 1e-9)
     outline, centres, cables, drones, refs = [], [], [[] for _ in range(system.n)], [], []
+    hooks = []
     for k, (w, f) in enumerate(zip(system.waypoints, mission.formations)):
         p = attachment_points(system, w.position_m, w.rotation)
-        outline += [p, p[:1], nan]
+        outline += [p[ring], nan]
+        hooks.append(p)
         centres.append(w.position_m)
         if not f.success:
             ax3.text(*w.position_m, f" wp{k}: {f.status.value}", color="red", fontsize=8)
@@ -168,11 +233,14 @@ def plot_formations(system: System, mission: MissionResult):
         ax3.scatter(*qr.T, color=colors[i], s=15, marker="x", depthshade=False)
         ax2.plot(c[:, 0], c[:, 1], color=colors[i], lw=0.8)
         ax2.scatter(q[:, 0], q[:, 1], color=colors[i], s=25)
+    if marked:                             # the attachment points, last of the collections
+        hk = np.concatenate(hooks)
+        ax3.scatter(*hk.T, color="0.3", marker=".", s=12, depthshade=False)
+        ax2.scatter(hk[:, 0], hk[:, 1], color="0.3", marker=".", s=10)
     for xy, label in grouped_labels(np.array([w.position_m[:2] for w in system.waypoints])):
         ax2.annotate(label, xy, fontsize=8, color="0.3", xytext=(3, 3),
                      textcoords="offset points")
-    pts = [attachment_points(system, w.position_m, w.rotation) for w in system.waypoints]
-    pts += [f.positions_m for f in mission.formations if f.success]
+    pts = hooks + [f.positions_m for f in mission.formations if f.success]
     pts += [f.references_m for f in mission.formations if f.success]
     equal_aspect_3d(ax3, np.vstack(pts))
     ax3.set_xlabel("x [m]")
@@ -183,6 +251,8 @@ def plot_formations(system: System, mission: MissionResult):
                Line2D([], [], color="0.5", marker="o", ls="", label="predicted drone"),
                Line2D([], [], color="0.5", marker="x", ls="", label="reference"),
                Line2D([], [], color="0.5", lw=1, label="cable")]
+    if marked:
+        handles.insert(1, Line2D([], [], color="0.3", marker=".", ls="", label="attachment point"))
     if system.n <= SMALL_TEAM:
         handles += [Line2D([], [], color=colors[i], marker="o", ls="", label=system.names[i])
                     for i in range(system.n)]
