@@ -25,6 +25,7 @@ from ._rotation import matrix_to_quat, matrix_to_rpy, quat_to_matrix, rpy_to_mat
 from ._system import (
     CALIBRATE_DRONE_KEYS,
     CERTIFY_DRONE_KEYS,
+    DEFAULT_GAIN,
     FEEDFORWARD,
     MAX_DRONES,
     MAX_NAME_LENGTH,
@@ -52,7 +53,7 @@ __all__ = [
     "load_system", "number_text", "read_yaml", "system_from_dict", "KeyContext", "short_repr",
     "check_drone_names", "NAME_PATTERN", "MAX_NAME_LENGTH", "MAX_DRONES", "MAX_WAYPOINTS",
     "RANGES",
-    "FEEDFORWARD", "check_payload_inertia", "orientation_moves", "requires_inertia",
+    "FEEDFORWARD", "DEFAULT_GAIN", "check_payload_inertia", "orientation_moves", "requires_inertia",
     "SOLVE_DRONE_KEYS", "CALIBRATE_DRONE_KEYS", "CERTIFY_DRONE_KEYS",
     "E_Z", "attachment_points", "cable_forces", "forces_from_offsets", "hover_power",
     "reference_offsets", "stiffness_matrix", "thrust_vectors", "vertical_lower_bound",

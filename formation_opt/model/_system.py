@@ -32,6 +32,7 @@ DEFAULT_CABLE_CLEARANCE_M = 0.05
 CONTROLLER_KEYS = ("model", "kp", "kd", "kp_coupling", "kd_coupling", "delay", "graph",
                    "feedforward")
 FEEDFORWARD = ("none", "velocity", "velocity_acceleration")
+DEFAULT_GAIN = 1.0   # kp, kd not given (N/m, N s/m, every axis): soft; Controller.gains_defaulted
 WAYPOINT_KEYS = ("t", "position", "rpy_deg", "quaternion", "name")
 # Per-drone keys each command needs (the others are optional for it; see Drone):
 SOLVE_DRONE_KEYS = ("mass", "cable_length", "max_thrust")     # formations, trajectories
@@ -212,6 +213,11 @@ class Controller:
         What the flight controller adds to law 7.8 from the reference: nothing (the damping
         acts on ``-q_i'``), the reference velocity (``v_ref_i - q_i'``), or that plus
         ``m_i a_ref_i`` (``controller.feedforward``, default ``none``).
+    gains_defaulted : tuple of str
+        The stabilising gains (``"kp"``, ``"kd"``) the file did not give for at least one drone
+        (neither ``controller.kp``/``kd`` nor the drone's own): those drones got
+        :data:`DEFAULT_GAIN` on every axis. Empty for a system built in code. The coupling
+        gains' default is zero (no coupling) and is not listed.
     """
 
     model: str
@@ -222,6 +228,7 @@ class Controller:
     delay_s: np.ndarray
     graph: np.ndarray
     feedforward: str = "none"
+    gains_defaulted: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -530,7 +537,7 @@ def _per_drone_gains(ctx: KeyContext, c: Mapping, name: str, drones_raw: list[Ma
     """
     n = len(drones_raw)
     names = [str(d.get("name", f"uav{i + 1}")) for i, d in enumerate(drones_raw)]
-    raw = c.get(name, [1.0, 1.0, 1.0])
+    raw = c.get(name, [DEFAULT_GAIN] * 3)
     key = f"controller.{name}"
     per: list[Any]
     if isinstance(raw, Mapping):
@@ -596,8 +603,11 @@ def _parse_controller(ctx: KeyContext, raw: Any, drones_raw: list[Mapping], n: i
     ff = c.get("feedforward", "none")
     if ff not in FEEDFORWARD:
         raise ctx.fail("controller.feedforward", f"expected one of {', '.join(FEEDFORWARD)}, got {ff!r}")
+    defaulted = tuple(g for g in ("kp", "kd")
+                      if g not in c and not all(g in d for d in drones_raw))
     return Controller(model=model, kp=_ro(kp), kd=_ro(kd), kp_coupling=_ro(kp_ij),
-                      kd_coupling=_ro(kd_ij), delay_s=_ro(dl), graph=_ro(graph), feedforward=ff)
+                      kd_coupling=_ro(kd_ij), delay_s=_ro(dl), graph=_ro(graph), feedforward=ff,
+                      gains_defaulted=defaulted)
 
 
 def _parse_waypoints(ctx: KeyContext, raw: Any) -> list[Waypoint]:

@@ -133,6 +133,6 @@ def terminal_summary(report: SimReport) -> str:
         f"  settled: payload {1e3 * f['payload_position_error_m']:.3f} mm, drones max "
         f"{1e3 * f['max_drone_position_error_m']:.3f} mm from formations.csv"
         + (f", tensions within {f['max_tension_error_n']:.4f} N" if "max_tension_error_n" in f else ""),
-        f"  {report.status}: {report.message}",
+        f"  {report.status}: {report.message}".replace("; warning: ", "\n  warning: "),
     ]
     return "\n".join(lines)

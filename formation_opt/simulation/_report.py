@@ -5,6 +5,12 @@ the trajectory's ``distance_tol``), every commanded thrust within ``max_thrust``
 taut (tension above ``slack_tension_n``), and a flight planned to end on the floor (a set-down)
 ending with the payload settled within 20 mm of its planned spot. The payload's tracking error
 is otherwise reported, not judged.
+
+A mission whose file leaves ``controller.kp`` or ``kd`` out flies the soft defaults (1 N/m,
+1 N s/m; ``Controller.gains_defaulted``): the formations assume a loop that settles, and a
+large team on those gains strays from the plan (a 30-drone ring on ``model: integral``: 0.2 to
+0.56 m). The report then says so (:func:`default_gains_warning`, in ``warnings`` and at the end
+of ``message``), naming the gains, their values and how to set them.
 """
 
 from __future__ import annotations
@@ -14,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model import System
+from ..model import DEFAULT_GAIN, System
 from ._engine import SimOptions, SimRun
 from ._references import References
 
@@ -28,7 +34,9 @@ class SimReport:
 
     ``success`` is True when no limit was broken; ``status`` is ``within_limits``,
     ``violations`` or ``numerical_error`` (the integration blew up); ``violations`` lists each
-    broken limit with its check, drones, first and worst time and value.
+    broken limit with its check, drones, first and worst time and value. ``summary["warnings"]``
+    lists what the verdict does not judge but the user should know (gains left at their
+    defaults, :func:`default_gains_warning`); each is also appended to ``message``.
     """
 
     success: bool
@@ -44,6 +52,27 @@ class SimReport:
         return {"success": self.success, "status": self.status, "message": self.message,
                 **self.summary, "violations": self.violations[:500],
                 "n_violations": len(self.violations)}
+
+
+def default_gains_warning(system: System, ki_per_s: float = 1.0) -> str | None:
+    """The warning for a controller flown on default gains, or None when every gain was given.
+
+    Names the gains the mission file left out (``Controller.gains_defaulted``), the value they
+    took (:data:`~formation_opt.model.DEFAULT_GAIN` on every axis), the integral ratio ``ki``
+    of a ``model: integral`` loop (``K_I = ki K_p``: soft with ``kp``) and where to set them.
+    """
+    c = system.controller
+    if not c.gains_defaulted:
+        return None
+    unit = {"kp": "N/m", "kd": "N s/m"}
+    vals = ", ".join(f"{g} = {DEFAULT_GAIN:g} {unit[g]}" for g in c.gains_defaulted)
+    keys = " and ".join(f"controller.{g}" for g in c.gains_defaulted)
+    ki = (f", with the integral term K_I = ki K_p at ki = {ki_per_s:g}/s (simulate --ki)"
+          if c.model == "integral" else "")
+    return (f"{system.source} gives no {keys}: the closed loop flew the soft defaults "
+            f"({vals} on every axis{ki}), and the formations assume a loop that settles; "
+            f"set {keys} in the mission file (formation-opt tune MISSION --out GAINS.yaml "
+            "searches them)")
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -226,6 +255,10 @@ def evaluate(system: System, refs: References, run: SimRun, options: SimOptions,
         msg = (f"within limits: min distance {min_d:.4f} m, peak thrust "
                f"{summary['max_thrust_n']:.2f} N, no slack cable; payload error max "
                f"{1e3 * e['max']:.1f} mm at t = {e['t_max']:.2f} s")
+    warning = default_gains_warning(system, options.ki_per_s)
+    summary["warnings"] = [warning] if warning else []
+    if warning:
+        msg += f"; warning: {warning}"
     return SimReport(success=success, status=status, message=msg, violations=viol,
                      summary=summary, payload_error_m=perr, payload_angle_deg=ang,
                      plan_payload_m=plan_p)
