@@ -15,7 +15,15 @@ import sys
 from contextlib import ExitStack
 from pathlib import Path
 
-from .core import InputError, OutputSet, Progress, atomic_write_json, atomic_write_text, note
+from .core import (
+    InputError,
+    OutputSet,
+    Progress,
+    atomic_write_json,
+    atomic_write_text,
+    cap_workers,
+    note,
+)
 from .formation import (
     FormationSolver,
     SolverOptions,
@@ -62,7 +70,8 @@ def run_solve(args: argparse.Namespace) -> int:
     audit = check_count(args.audit, "--audit", 0, MAX_AUDIT)
     refresh = check_count(args.refresh, "--refresh", 0, MAX_REFRESH)
     seed = check_count(args.seed, "--seed", 0, MAX_SEED)
-    workers = check_count(args.workers, "--workers", 0, MAX_WORKERS)
+    workers, lowered = cap_workers(check_count(args.workers, "--workers", 0, MAX_WORKERS),
+                                   "--workers")
     limit = getattr(args, "time_limit", None)
     if limit is not None and not (math.isfinite(limit) and limit > 0):
         raise InputError(f"expected a positive number of seconds, got {limit!r}", key="--time-limit")
@@ -92,6 +101,8 @@ def run_solve(args: argparse.Namespace) -> int:
             out.check_targets(FORMATION_FILES)
         if out.recovered and not quiet:
             note(f"solve: {out.outdir}: {out.recovered}")
+        if lowered and not quiet:
+            note(f"solve: {lowered}")
         options = SolverOptions(starts=starts, refresh_starts=refresh, seed=seed, workers=workers,
                                 time_limit_s=limit, progress=not quiet)
         solver = stack.enter_context(FormationSolver(system, options))  # (closes a pool)
@@ -159,7 +170,8 @@ def run_solve(args: argparse.Namespace) -> int:
         if margin_line(margins):
             print(margin_line(margins))
         if traj_report is not None:
-            print(f"trajectory: {traj_report.message}")
+            if traj_report.success:      # a failure's message goes to stderr, once (below)
+                print(f"trajectory: {traj_report.message}")
             for w in traj_report.warnings:
                 print(f"warning: {w}")
         if "liftoff" in extra:

@@ -273,6 +273,7 @@ def test_solve_workers_option_writes_the_same_formations(tmp_path, monkeypatch):
             return super().map(key, x0s, par)
 
     monkeypatch.setattr(_solver, "StartPool", Counted)
+    monkeypatch.setattr("formation_opt.core._cores.usable_cores", lambda: 2)  # a 1-core runner
 
     d = ring_team_data(14)
     d["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.5]}]}

@@ -9,6 +9,7 @@ the one output-path check and the locked, manifest-tracked publisher of an outpu
 bisection for monotone yes/no predicates (``bisect_largest``).
 """
 
+from ._cores import cap_workers, usable_cores
 from ._csv import format_column, write_csv_columns
 from ._errors import InputError, SolverError
 from ._interrupt import Terminated, check_interrupt, handle_sigterm, interruptible
@@ -52,5 +53,5 @@ __all__ = [
     "set_lock", "read_manifest", "recover_output_set", "verify_output_set", "Progress",
     "format_duration", "note",
     "bisect_largest", "format_column", "write_csv_columns", "interruptible", "check_interrupt",
-    "Terminated", "handle_sigterm",
+    "Terminated", "handle_sigterm", "usable_cores", "cap_workers",
 ]

@@ -14,7 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import OutputSet, atomic_savefig, atomic_write, atomic_write_json, write_csv_columns
+from ..core import (
+    OutputSet,
+    atomic_savefig,
+    atomic_write,
+    atomic_write_json,
+    format_duration,
+    write_csv_columns,
+)
 from ..model import System, attachment_points, matrix_to_rpy
 from ._mission import MissionResult
 from ._plot import plot_formations  # noqa: F401 (formations.png; re-exported)
@@ -198,19 +205,26 @@ def check_written(path: Path, columns) -> None:
                            f"difference {worst:.4g}); nothing was published")
 
 
+def _duration(seconds: float) -> str:
+    """A solve's time at a readable precision: ``0.8 ms``, ``231.4 ms``, ``28.07 s``, ``2.2 min``."""
+    if seconds < 1.0:
+        return f"{1e3 * seconds:.1f} ms"
+    return f"{seconds:.2f} s" if seconds < 90 else format_duration(seconds)
+
+
 def terminal_summary(system: System, mission: MissionResult) -> str:
     """A one-screen table of the mission's waypoints."""
     lines = [f"{system.source}: {system.n} drones, {len(mission.formations)} waypoint(s), "
              f"controller model '{system.controller.model}'",
              f"{'wp':>3} {'t[s]':>7} {'status':<20} {'power[W]':>9} {'bound[W]':>9} {'gap':>7} "
-             f"{'resid':>8} {'ms':>7} {'starts':>6}"]
+             f"{'resid':>8} {'time':>9} {'starts':>6}"]
     for k, f in enumerate(mission.formations):
         t = system.waypoints[k].t_s
         resid = f"{f.verification.worst_residual:.1e}" if f.verification else "-"
         gap = f"{100 * f.gap:.2f}%" if f.success else "-"
         cost = f"{f.cost_w:.3f}" if f.success else "-"
         lines.append(f"{k:>3} {t:>7.2f} {f.status.value:<20} {cost:>9} {f.lower_bound_w:>9.3f} "
-                     f"{gap:>7} {resid:>8} {1e3 * f.solve_time_s:>7.1f} {f.n_starts:>6}")
+                     f"{gap:>7} {resid:>8} {_duration(f.solve_time_s):>9} {f.n_starts:>6}")
     if len(mission.formations) > 20:  # two header lines, then 10 first and 8 last waypoints
         hidden = len(mission.formations) - 18
         lines = lines[:12] + [f"   ... ({hidden} more)"] + lines[-8:]

@@ -22,6 +22,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from ..core import usable_cores
+
 _WORKER: dict = {}
 
 
@@ -62,8 +64,8 @@ def _spread(pos, R, h0, pairs) -> np.ndarray:
 
 
 def resolve_workers(workers: int) -> int:
-    """``workers`` as a count: 0 means every core (``os.cpu_count()``)."""
-    return max(1, os.cpu_count() or 1) if workers == 0 else int(workers)
+    """``workers`` as a count: 0 means every core this process may use."""
+    return usable_cores() if workers == 0 else int(workers)
 
 
 class StartPool:

@@ -10,21 +10,17 @@ scheduler (``tcp://HOST:8786`` or a scheduler file); the library is imported onl
 from __future__ import annotations
 
 import multiprocessing
-import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-from ..core import InputError
+from ..core import InputError, usable_cores
 
 MAX_WORKERS = 512
 
 
 def default_workers() -> int:
     """Every core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cores()
 
 
 def _context():

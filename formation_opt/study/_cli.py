@@ -10,6 +10,7 @@ from pathlib import Path
 from ..core import (
     InputError,
     atomic_write_json,
+    cap_workers,
     check_distinct_outputs,
     check_writable_dir,
     folder_lock,
@@ -31,7 +32,10 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.scheduler or args.scheduler_file:
         backend = DaskBackend(scheduler=args.scheduler, scheduler_file=args.scheduler_file)
     else:
-        backend = LocalBackend(args.workers)
+        backend = LocalBackend(args.workers)           # (checks the count)
+        backend.workers, lowered = cap_workers(backend.workers, "--workers")
+        if lowered and not args.quiet:
+            print(f"sweep: {lowered}", file=sys.stderr)
     if not args.quiet:
         print(f"{spec.kind} study of {spec.mission_source}: {spec.n_cases} cases x "
               f"{len(spec.waypoints)} waypoint(s) on {backend.describe()}", file=sys.stderr)

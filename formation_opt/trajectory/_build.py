@@ -394,10 +394,8 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
             warnings.append(f"segment {info['segment']}: the spline through the formations "
                             f"{spline_problem(info)} and was kept: {info['reason']}")
     for p, T0 in zip(paths, durations):
-        for sw in p.switches:
-            names = ", ".join(system.names[i] for i in sw["drones"])
-            warnings.append(f"segment {p.index}: the formation changes branch between s = "
-                            f"{sw['s'][0]:.3g} and {sw['s'][1]:.3g} ({names})")
+        if p.switches:
+            warnings.append(_switch_warning(system, p))
         if p.switches and not hold:
             warnings.append(f"segment {p.index}: not stretched (it keeps its planned "
                             f"{float(T0):.3g} s): the path is broken by the branch switch, so no "
@@ -415,3 +413,16 @@ def build_trajectory(system: System, mission: MissionResult, solver: FormationSo
                             "'formation' violations)")
     return Trajectory(system, opts, fits, references, float(mission.times_s[0]), stretched,
                       warnings, hold, timings, dyn_info, smoothed, replaced, list(forms))
+
+
+
+def _switch_warning(system: System, path: SegmentPath, shown: int = 4) -> str:
+    """One warning for all of a segment's branch switches: the first ``shown`` intervals of the
+    path parameter ``s`` and every drone involved, once each."""
+    sw = path.switches
+    where = ", ".join(f"{w['s'][0]:.3g}-{w['s'][1]:.3g}" for w in sw[:shown])
+    if len(sw) > shown:
+        where += f", ... ({len(sw)} in all)"
+    times = "once" if len(sw) == 1 else f"{len(sw)} times"
+    return (f"segment {path.index}: the formation changes branch {times}, at s = {where} "
+            f"({_jump_names(system, path)})")
