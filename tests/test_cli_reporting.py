@@ -104,3 +104,31 @@ def test_sweep_workers_beyond_the_cores_are_capped(tmp_path, capsys, two_cores):
     err = capsys.readouterr().err
     assert "sweep: --workers 64: this machine lets the run use 2 cores" in err
     assert "'workers': 2" in err
+
+
+def test_progress_says_it_is_still_working_during_a_long_item():
+    """A 100-drone IPOPT run can take minutes with nothing finishing: the log said nothing.
+    Now a heartbeat line comes once nothing has finished for heartbeat_s, and stops at close."""
+    import io
+    import time
+
+    from formation_opt.core import Progress
+
+    log = io.StringIO()
+    with Progress("formation (100 drones)", 8, stream=log, unit="IPOPT runs",
+                  heartbeat_s=0.2) as p:
+        p.update()
+        t_end = time.monotonic() + 20.0            # generous: the machine may be loaded
+        while "still working" not in log.getvalue() and time.monotonic() < t_end:
+            time.sleep(0.05)
+        beat = p._beat
+    line = next(ln for ln in log.getvalue().splitlines() if "still working" in ln)
+    assert line.startswith("formation (100 drones): 1/8 IPOPT runs, ")
+    assert "nothing finished for" in line
+    assert not beat.is_alive()
+    n = len(log.getvalue())
+    time.sleep(0.5)
+    assert len(log.getvalue()) == n                # nothing after close
+    quiet = io.StringIO()
+    with Progress("x", 8, stream=quiet, enabled=False, heartbeat_s=0.05) as p:
+        assert p._beat is None

@@ -8,18 +8,24 @@ Every command that can run for more than a few seconds reports through :class:`P
 - in both cases, once the first :data:`ESTIMATE_AFTER_S` seconds have been measured and an item
   has finished after the first one (whose time includes the setup), one line with the estimated
   total time when the work will take more than :data:`ANNOUNCE_OVER_S` seconds, so that a user
-  can stop a run that will take minutes early.
+  can stop a run that will take minutes early;
+- while one item runs long (a 100-drone IPOPT run can take minutes), a heartbeat thread says so
+  every :data:`HEARTBEAT_S` seconds in a log (``..., still working: nothing finished for
+  45 s``) and keeps a terminal bar's clock running. It only reads the counters and prints
+  (CasADi releases the GIL while IPOPT runs, so it is not starved).
 """
 
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import TextIO
 
 LINE_EVERY_S = 10.0       # plain progress lines in a log, at most this often
 ESTIMATE_AFTER_S = 3.0    # measure this long before estimating
 ANNOUNCE_OVER_S = 60.0    # print the estimate when the work will take longer than this
+HEARTBEAT_S = 30.0        # nothing finished for this long: a line saying the work goes on
 
 
 def format_duration(seconds: float) -> str:
@@ -58,10 +64,14 @@ class Progress:
         Default ``sys.stderr``.
     initial : int
         Items already finished before this run (a resumed study).
+    heartbeat_s : float
+        Nothing finished for this long: a "still working" line (in a log), then one every
+        ``heartbeat_s``; 0 turns the heartbeat off.
     """
 
     def __init__(self, desc: str, total: int | None = None, *, enabled: bool = True,
-                 unit: str = "solves", stream: TextIO | None = None, initial: int = 0):
+                 unit: str = "solves", stream: TextIO | None = None, initial: int = 0,
+                 heartbeat_s: float = HEARTBEAT_S):
         self.desc = desc
         self.total = total
         self.unit = unit
@@ -81,6 +91,39 @@ class Progress:
 
             self._bar = tqdm(total=total, desc=desc, unit=unit.rstrip("s") or unit, leave=False,
                              file=self.stream, initial=initial)
+        self._t0_mono = self._last_item = time.monotonic()   # the heartbeat's clock
+        self.heartbeat_s = float(heartbeat_s)
+        self._stop = threading.Event()
+        self._beat = None
+        if enabled and self.heartbeat_s > 0:
+            self._beat = threading.Thread(target=self._heartbeat, daemon=True,
+                                          name=f"progress heartbeat ({desc})")
+            self._beat.start()
+
+    def _heartbeat(self) -> None:
+        """Runs in its own thread until :meth:`close`: a terminal bar's clock ticks every
+        second, a log gets a line once nothing has finished for ``heartbeat_s``. It keeps its
+        own clock (``time.monotonic``), so it never moves the counters' (``perf_counter``)."""
+        last_line = time.monotonic()
+        while not self._stop.wait(min(1.0, self.heartbeat_s)):
+            bar = self._bar
+            if bar is not None:
+                bar.refresh()
+                continue
+            now = time.monotonic()
+            idle = now - self._last_item
+            if idle >= self.heartbeat_s and now - last_line >= self.heartbeat_s:
+                last_line = now
+                note(f"{self.desc}: {self._count()}, {format_duration(now - self._t0_mono)}, "
+                     f"still working: nothing finished for {format_duration(idle)}",
+                     self.stream)
+
+    def _count(self) -> str:
+        count = f"{self.done}/{self.total} {self.unit}" if self.total else f"{self.done} {self.unit}"
+        if self.total and self.done > self.total:
+            # the plan was low (growth rounds, refinements): say so instead of "130/64"
+            count = f"{self.done} {self.unit} (about {self.total} planned)"
+        return count + (f", {self.failed} failed" if self.failed else "")
 
     def __enter__(self) -> Progress:
         return self
@@ -116,6 +159,7 @@ class Progress:
         """``k`` more items are finished, ``failed`` of them unsuccessfully."""
         self.done += k
         self.failed += failed
+        self._last_item = time.monotonic()
         if self._t_first is None:
             self._t_first, self._first_k = time.perf_counter(), self.done - self.initial
         if not self.enabled:
@@ -142,14 +186,13 @@ class Progress:
             est = self.estimate_s()
             if est is not None and self.done < self.total:
                 left = f", about {format_duration(max(est - elapsed, 0.0))} left"
-            count = f"{self.done}/{self.total} {self.unit}" if self.total else f"{self.done} {self.unit}"
-            if self.total and self.done > self.total:
-                # the plan was low (growth rounds, refinements): say so instead of "130/64"
-                count = f"{self.done} {self.unit} (about {self.total} planned)"
-            bad = f", {self.failed} failed" if self.failed else ""
-            note(f"{self.desc}: {count}{bad}, {format_duration(elapsed)}{left}", self.stream)
+            note(f"{self.desc}: {self._count()}, {format_duration(elapsed)}{left}", self.stream)
 
     def close(self) -> None:
+        self._stop.set()
+        if self._beat is not None and self._beat is not threading.current_thread():
+            self._beat.join(timeout=5.0)
+            self._beat = None
         if self._bar is not None:
             self._bar.close()
             self._bar = None
