@@ -12,7 +12,9 @@ from ._clearance import (
     checked_pairs,
     clearances,
     point_segment_distance,
+    point_segment_param,
     segment_segment_distance,
+    segment_segment_params,
 )
 from ._dynamic import Motion, inertia_matrix, inertial_moment, payload_inertia
 from ._feasibility import necessary_conditions
@@ -30,7 +32,8 @@ __all__ = [
     "FormationProblem", "SolverOptions", "FormationResult", "FormationSolver", "solve_formation",
     "FormationCheck", "verify_formation", "write_outputs", "stage_formations_figure", "terminal_summary",
     "equal_aspect_3d", "SMALL_TEAM", "drone_colors", "drone_colorbar", "WARN_FRACTION", "margin_line", "margin_summary", "checked_pairs",
-    "clearances", "point_segment_distance", "segment_segment_distance",
+    "clearances", "point_segment_distance", "segment_segment_distance", "point_segment_param",
+    "segment_segment_params",
 ]
 
 

@@ -24,16 +24,24 @@ from ..model import System, attachment_points
 _EPS = 1e-12
 
 
+def point_segment_param(x, a, b) -> np.ndarray:
+    """The closest point of segment ``[a, b]`` to ``x`` as ``a + t (b - a)``: ``t`` in [0, 1],
+    broadcast over leading dims (..., 3) -> (...)."""
+    x, a, b = (np.asarray(v, float) for v in (x, a, b))
+    d = b - a
+    return np.clip(np.sum((x - a) * d, -1) / np.maximum(np.sum(d * d, -1), _EPS), 0.0, 1.0)
+
+
 def point_segment_distance(x, a, b) -> np.ndarray:
     """Distance from points ``x`` to segments ``[a, b]``, broadcast over leading dims (..., 3)."""
     x, a, b = (np.asarray(v, float) for v in (x, a, b))
-    d = b - a
-    t = np.clip(np.sum((x - a) * d, -1) / np.maximum(np.sum(d * d, -1), _EPS), 0.0, 1.0)
-    return np.linalg.norm(a + t[..., None] * d - x, axis=-1)
+    t = point_segment_param(x, a, b)
+    return np.linalg.norm(a + t[..., None] * (b - a) - x, axis=-1)
 
 
-def segment_segment_distance(p1, q1, p2, q2) -> np.ndarray:
-    """Distance between segments ``[p1, q1]`` and ``[p2, q2]``, broadcast (..., 3)."""
+def segment_segment_params(p1, q1, p2, q2) -> tuple[np.ndarray, np.ndarray]:
+    """The closest points of segments ``[p1, q1]`` and ``[p2, q2]`` as ``p1 + s (q1 - p1)``
+    and ``p2 + t (q2 - p2)``: ``(s, t)``, each in [0, 1], broadcast (..., 3) -> (...)."""
     p1, q1, p2, q2 = (np.asarray(v, float) for v in (p1, q1, p2, q2))
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
     a, e = np.sum(d1 * d1, -1), np.sum(d2 * d2, -1)
@@ -44,7 +52,14 @@ def segment_segment_distance(p1, q1, p2, q2) -> np.ndarray:
     t = (b * s + f) / np.maximum(e, _EPS)
     t_c = np.clip(t, 0.0, 1.0)
     s = np.where(t == t_c, s, np.clip((b * t_c - c) / np.maximum(a, _EPS), 0.0, 1.0))
-    return np.linalg.norm(p1 + s[..., None] * d1 - (p2 + t_c[..., None] * d2), axis=-1)
+    return s, t_c
+
+
+def segment_segment_distance(p1, q1, p2, q2) -> np.ndarray:
+    """Distance between segments ``[p1, q1]`` and ``[p2, q2]``, broadcast (..., 3)."""
+    p1, q1, p2, q2 = (np.asarray(v, float) for v in (p1, q1, p2, q2))
+    s, t = segment_segment_params(p1, q1, p2, q2)
+    return np.linalg.norm(p1 + s[..., None] * (q1 - p1) - (p2 + t[..., None] * (q2 - p2)), axis=-1)
 
 
 def _pair_index(system: System) -> tuple[np.ndarray, np.ndarray]:

@@ -18,11 +18,11 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from scipy import sparse
 from scipy.interpolate import make_interp_spline
 
 from ..model import System
 from ._polynomial import REST_ORDER, PosePath, compose_law, hermite_pieces, law_derivatives
+from ._smooth_rows import PathRows
 
 SMOOTH_DEGREES = (3, 5, 7, 9)   # degrees in s tried for the internal forces, smoothest first
 NEAR_M = 0.005                 # m; samples this close to the safe distance are constrained
@@ -135,10 +135,9 @@ def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
     W = wrench(law)
     R = pose.rotation(s)
     p = pose.position(s)[:, None, :] + np.einsum("kab,ib->kia", R, system.payload.attachments_m)
-    ds = system.constraints.safe_distance_m
     l = system.cable_lengths_m
     P = np.polynomial.legendre
-    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if ds[i, j] > 0]
+    rows = PathRows(system)       # safe distances, then cable clearances
     lf0 = lam[0][None, :] * (1 - s)[:, None] + lam[-1][None, :] * s[:, None]
     base = lam[0][None, :] * (1 - sk)[:, None] + lam[-1][None, :] * sk[:, None]
     WG = W @ Gp.T
@@ -162,12 +161,8 @@ def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
         Tn = np.linalg.norm(F, axis=-1)
         return p + l[None, :, None] * F / np.maximum(Tn, 1e-12)[..., None], F, Tn
 
-    pi, pj = np.array([i for i, _ in pairs], int), np.array([j for _, j in pairs], int)
-
     def margins(q):
-        if not pairs:
-            return np.zeros(1)
-        return (np.linalg.norm(q[:, pi] - q[:, pj], axis=-1) - ds[pi, pj][None, :]).ravel()
+        return rows.margins(p, q).ravel() if len(rows) else np.zeros(1)
 
     def accel(q):                       # largest drone acceleration in tau units
         return float(np.abs(np.diff(q, 2, axis=0)).max()) / (fine[1] - fine[0]) ** 2
@@ -203,7 +198,7 @@ def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
         order = sorted(cands, key=lambda c: c[1])
         smooth_enough = SMOOTH_ENOUGH * order[0][1]
         for _, _, deg_c, c, V, Vf, _, _ in order:
-            x = _keep_distance(c, V[1:-1], (lam - base)[1:-1], Vf, R, Nb, l, pairs, ds,
+            x = _keep_distance(c, V[1:-1], (lam - base)[1:-1], Vf, R, Nb, l, rows, p,
                                lambda x, Vf=Vf: motion(x, Vf), tol_m)
             if x is None:
                 continue
@@ -227,10 +222,12 @@ def _smooth(system: System, pose: PosePath, law_k: np.ndarray, law: np.ndarray,
     return make_interp_spline(fine, q, k=5), make_interp_spline(fine, F, k=5), deg
 
 
-def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8):
+def _keep_distance(c, A, Y, Vf, R, Nb, l, rows, p, motion, tol_m, iterations=8):
     """Internal-force coefficients close (least squares ``||A X - Y||``) to ``c`` that keep
-    every pair at least ``d_s + PLAN_MARGIN_M`` apart at the dense samples (where the
-    coefficients can move them: not at the waypoints, whose formations are fixed).
+    every constraint of ``rows`` (a :class:`~._smooth_rows.PathRows`: safe distances and cable
+    clearances; ``p`` (K, n, 3) the attachment points) at least ``PLAN_MARGIN_M`` beyond its
+    required distance at the dense samples (where the coefficients can move them: not at the
+    waypoints, whose formations are fixed).
 
     Sequential linearisation: the distances are linearised at the current coefficients (the
     exact Jacobian of ``q_i = p_i + l_i F_i / |F_i|``, which is linear in the coefficients
@@ -243,11 +240,8 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
     factored form: the rows are never formed densely.
     """
     nl = Nb.shape[1]
-    n = len(l)
     y = Y.ravel()
-    ii = np.array([i for i, _ in pairs])
-    jj = np.array([j for _, j in pairs])
-    dsp = ds[ii, jj]
+    P = len(rows)
     # start from the regularised fit (the candidates' minimum-norm lstsq keeps singular values
     # down to round-off: on a rank-deficient fit its coefficients can be huge)
     x = _lsi(A, y, np.zeros((0, c.size)), np.zeros(0), np.zeros_like(c))
@@ -257,37 +251,22 @@ def _keep_distance(c, A, Y, Vf, R, Nb, l, pairs, ds, motion, tol_m, iterations=8
         q, F, Tn = motion(x)
         if Tn.min() <= 0:
             return None
-        dq = q[:, ii] - q[:, jj]                                     # (K, P, 3)
-        dist = np.linalg.norm(dq, axis=-1)
-        g = dist - dsp[None, :] - target                             # >= 0 wanted
+        g = rows.margins(p, q) - target                              # (K, P), >= 0 wanted
         near = np.argwhere(g < NEAR_M)
         k, pr = near[:, 0], near[:, 1]
-        e = dq[k, pr] / dist[k, pr][:, None]                        # (C, 3)
-        # d dist / d lambda = sum over the pair of +-(l_i / T_i) e^T (I - u_i u_i^T) R_k N_i:
-        # a sparse (C, 3n) row of body-frame force directions times N_b
-        data, cols = [], []
-        for sign, drone in ((1.0, ii[pr]), (-1.0, jj[pr])):
-            ue = F[k, drone] / Tn[k, drone][:, None]
-            proj = e - ue * (ue * e).sum(axis=1, keepdims=True)     # (I - u u^T) e
-            body = np.einsum("cba,cb->ca", R[k], proj)               # R_k^T (I - u u^T) e
-            data.append(sign * (l[drone] / Tn[k, drone])[:, None] * body)
-            cols.append(3 * drone[:, None] + np.arange(3)[None, :])
-        rows_c = np.repeat(np.arange(len(k)), 3)
-        w = sparse.csr_array((np.concatenate([d.ravel() for d in data]),
-                              (np.concatenate([rows_c, rows_c]),
-                               np.concatenate([c.ravel() for c in cols]))),
-                             shape=(len(k), 3 * n)) @ Nb               # (C, nl)
+        # d distance / d lambda: a sparse (C, 3n) row of body-frame force directions times N_b
+        w = rows.force_rows(p, q, F, Tn, R, Nb, l, k, pr)            # (C, nl)
         V = Vf[k]                                                    # row = V (x) w
         size = np.abs(V).max(axis=1) * np.abs(w).max(axis=1)        # max |row|
         movable = size > 1e-9 * size.max() if len(size) else size > 0   # waypoints are fixed
-        V, w, gk, key = V[movable], w[movable], g[k, pr][movable], (k * len(pairs) + pr)[movable]
+        V, w, gk, key = V[movable], w[movable], g[k, pr][movable], (k * P + pr)[movable]
         if not len(gk) or gk.min() >= -ACCEPT_M:
             return x
         # linearised: g + J dx >= -ACCEPT_M / 2 (a sample that is short by less needs no move:
         # next to a waypoint, where J is tiny, it would need a large one)
         Jx = ((V @ x.reshape(V.shape[1], nl)) * w).sum(axis=1)
         out = _lsi_rows(A, y, V, w, Jx - gk - 0.5 * ACCEPT_M, np.zeros_like(x),
-                        start=np.flatnonzero(np.isin(key, active)), group=key % len(pairs))
+                        start=np.flatnonzero(np.isin(key, active)), group=key % P)
         if out is None:
             return None
         x_new, used = out
