@@ -23,21 +23,15 @@ import numpy as np
 from ..model import System, attachment_points, cable_forces, reference_offsets, thrust_vectors
 from ._polynomial import spline_in_s
 from ._smooth import DENSE_PER_SEGMENT, smooth_static_path
+from ._smooth_rows import PathRows
 
 CHECK_PER_INTERVAL = 24    # spline check points between two neighbouring formations
 SMOOTH_TOL_M = 5e-4        # the smooth path keeps every pair within this of the safe distance
 
 
-def _pairs(system: System) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    ds = system.constraints.safe_distance_m
-    i, j = np.triu_indices(system.n, 1)
-    keep = ds[i, j] > 0
-    return i[keep], j[keep], ds[i, j][keep]
-
-
 def point_errors(system: System, pose, s: np.ndarray, positions_m) -> tuple[np.ndarray, np.ndarray]:
-    """Safe-distance shortfall and cable-length error (m) of drone positions along the pose
-    path, per point.
+    """Shortfall of the safe distances and cable clearances, and cable-length error (m), of
+    drone positions along the pose path, per point.
 
     Parameters
     ----------
@@ -48,16 +42,16 @@ def point_errors(system: System, pose, s: np.ndarray, positions_m) -> tuple[np.n
     Returns
     -------
     (shortfall_m, cable_error_m) : ndarray, shape (K,) each
-        ``max(d_s_ij - |q_i - q_j|, 0)`` over the pairs, ``max_i | |q_i - p_i| - l_i |``.
+        ``max(required - distance, 0)`` over the drone pairs (``d_s_ij - |q_i - q_j|``) and
+        the cable clearances (:class:`~._smooth_rows.PathRows`), ``max_i | |q_i - p_i| - l_i |``.
     """
     q = np.asarray(positions_m, float)
-    ii, jj, ds = _pairs(system)
-    short = np.zeros(len(q))
-    if len(ii):
-        short = np.maximum(short, (ds[None, :] - np.linalg.norm(q[:, ii] - q[:, jj], axis=-1))
-                           .max(axis=1))
     pos, R = np.atleast_2d(pose.position(s)), pose.rotation(s)
     p = pos[:, None, :] + np.einsum("kab,ib->kia", R, system.payload.attachments_m)
+    rows = PathRows(system)
+    short = np.zeros(len(q))
+    if len(rows):
+        short = np.maximum(short, -rows.margins(p, q).min(axis=1))
     cable = np.abs(np.linalg.norm(q - p, axis=-1) - system.cable_lengths_m[None, :]).max(axis=1)
     return short, cable
 
@@ -78,7 +72,8 @@ def spline_problem(info: dict) -> str:
     """What the spline through the formations did wrong, in words (from :func:`smooth_kinked_path`)."""
     parts = []
     if info["spline_shortfall_m"] > 0:
-        parts.append(f"came {info['spline_shortfall_m'] * 1000:.3g} mm inside the safe distance")
+        parts.append(f"came {info['spline_shortfall_m'] * 1000:.3g} mm inside the safe distance "
+                     "or cable clearance")
     if not parts or info["spline_cable_error_m"] > 0.5 * info["cable_tol_m"]:
         parts.append(f"left a cable length by {info['spline_cable_error_m'] * 1000:.3g} mm")
     return " and ".join(parts)
