@@ -20,6 +20,10 @@ WARM_REGROW_RATIO = 0.5
 # rounds of cable-clearance rows of a small team before the whole multistart is solved again
 # with them (the 12-drone ring of docs/performance.md needed 10-12)
 CLEARANCE_ROUNDS = 40
+# a large team's cable pairs closer than this times their clearance in a start get their rows
+# before the multistart (ring n = 50, 64 starts: 1.4x less CPU and a lower best than adding them
+# after every start broke one; 3 added too many rows and was slower; docs/performance.md)
+CLEARANCE_COVER_FACTOR = 2.0
 
 
 def carry_multipliers(old_nlp, new_nlp, lam_g: np.ndarray) -> np.ndarray:
@@ -46,17 +50,28 @@ class RowsMixin:
     """Active-set row management for :class:`FormationSolver`."""
 
     # ------------------------------------------------------------------ active safe pairs
-    def _cover_starts(self, x0s) -> None:
+    def _cover_starts(self, x0s, pos, R) -> None:
         """Large teams: give every pair close in any start a row before solving (one rebuild
-        at most), so that IPOPT does not run through a left-out pair on its way."""
+        at most), so that IPOPT does not run through a left-out pair on its way; the same for
+        the cable pairs closer than :data:`CLEARANCE_COVER_FACTOR` times their clearance in a
+        start (at the ring n = 50 every one of 64 starts broke a clearance without them, and
+        each was solved again)."""
         if self.safe_pairs is None or self.system.n <= self.options.large_team:
             return
+        check_clearance = (self.system.constraints.cable_clearance_m > 0
+                           or np.any(self.system.rotor_radii_m))
         new: set = set()
+        new_clr: set = set()
         for x0 in x0s:
-            new |= close_left_out(self.system, x0[:3 * self.system.n].reshape(-1, 3),
-                                  self.safe_pairs | new, self.reach_pairs, SPREAD_PAIR_FACTOR)
-        if new:
+            q = x0[:3 * self.system.n].reshape(-1, 3)
+            new |= close_left_out(self.system, q, self.safe_pairs | new, self.reach_pairs,
+                                  SPREAD_PAIR_FACTOR)
+            if check_clearance:
+                new_clr |= close_pairs(clearances(self.system, pos, R, q), CLEARANCE_COVER_FACTOR)
+        new_clr -= self.clearance_pairs
+        if new or new_clr:
             self.safe_pairs |= new
+            self.clearance_pairs |= new_clr
             self.nlp = self._build()
 
     def _complete_safe_pairs(self, attempts, par, pos, R, max_rounds: int = 20) -> None:

@@ -396,7 +396,7 @@ class FormationSolver(StartsMixin, RowsMixin):
                 attempts.append(cont)
             else:
                 x0s = self._multistart_starts(starts, rng, pos, R)
-                self._cover_starts(x0s)
+                self._cover_starts(x0s, pos, R)
                 attempts.extend(self._run_cold_many(x0s, par, "multistart"))
         self._complete_safe_pairs(attempts, par, pos, R, self.options.max_growth_rounds)
         if not self._out_of_time() and self._add_clearance_rows(attempts, pos, R):
