@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import System, attachment_points
+from ._packing import packing_condition
 from ._problem import FormationProblem
 
 
@@ -77,6 +78,9 @@ def necessary_conditions(system: System, position_m, rotation,
         out.append(f"safe distance: {len(short)} pairs cannot be as far apart as the safe "
                    f"distance (up to {dmax:.3f} m) on their cables; at most: {listed}{more} "
                    f"(cables too short)")
+    packed = packing_condition(s, pos, Rm) if not short else None
+    if packed:
+        out.append(packed)
     if problem is not None and problem.pose_basis.shape[0]:
         # moment components no cable force can change (two drones, collinear attachments)
         a_L = np.zeros(3) if motion is None else motion.payload_accel_mps2

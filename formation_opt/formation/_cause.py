@@ -1,0 +1,95 @@
+"""The cause a user can act on, leading the diagnosis of a failed solve.
+
+When (nearly) every drone's thrust limit is binding at IPOPT's least-infeasible point, the
+violated rows it lists (a cable too short by some centimetres, a pair too close) are symptoms:
+the team cannot hold the payload up. :func:`thrust_cause` says so first, with the numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import System, attachment_points
+
+NEARLY_ALL = 0.8   # the thrust limit binds for at least this fraction of the drones
+
+
+def max_support_n(weights_n: np.ndarray, limits_n: np.ndarray, directions: np.ndarray,
+                  axis: np.ndarray) -> np.ndarray:
+    """The most each drone's cable can pull the payload along ``axis`` within its thrust limit.
+
+    Drone ``i`` with thrust ``mu_i = w_i + T_i u_i`` (``w_i = m_i (g z + a_i)``, ``u_i`` its
+    unit cable direction, ``T_i >= 0``) and ``||mu_i|| <= F_i`` pulls along ``e`` with
+    ``T_i u_i . e``, at most ``T_max (u_i . e)^+`` with
+    ``T_max = -w_i . u_i + sqrt((w_i . u_i)^2 + F_i^2 - ||w_i||^2)``.
+
+    Parameters
+    ----------
+    weights_n : ndarray, shape (n, 3)
+    limits_n : ndarray, shape (n,)
+    directions : ndarray, shape (n, 3)
+        Unit cable directions (attachment to drone).
+    axis : ndarray, shape (3,)
+        Unit vector.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        0 for a cable pointing away from ``axis``; ``-inf`` for a drone that cannot even carry
+        its own ``w_i`` along its cable.
+    """
+    wu = np.einsum("ij,ij->i", weights_n, directions)
+    disc = wu ** 2 + limits_n ** 2 - np.einsum("ij,ij->i", weights_n, weights_n)
+    t_max = -wu + np.sqrt(np.maximum(disc, 0.0))
+    ue = directions @ axis
+    out = np.where(ue > 0, np.maximum(t_max, 0.0) * ue, 0.0)
+    return np.where((disc < 0) | (t_max < 0), -np.inf, out)
+
+
+def thrust_cause(system: System, x: np.ndarray, par: np.ndarray, viol) -> str | None:
+    """The lead sentence when the team is at its thrust limit, else None.
+
+    Parameters
+    ----------
+    system : System
+    x : ndarray, shape (4 n,)
+        The least-infeasible point ``[q (drone-major), T]``.
+    par : ndarray
+        The NLP parameter (``FormationProblem.parameter``).
+    viol : list of (violation, group, drones)
+        :func:`~formation_opt.formation._nlp.violations` at ``x``.
+
+    Returns
+    -------
+    str or None
+    """
+    n = system.n
+    at_limit = {d for _, g, ds in viol if g == "thrust_limit" for d in ds}
+    if n == 0 or x is None or len(at_limit) < max(1, int(np.ceil(NEARLY_ALL * n))):
+        return None
+    g = system.gravity
+    pos, R = par[:3], par[3:12].reshape(3, 3, order="F")
+    a_L, acc = par[12:15], par[18:].reshape(n, 3)
+    load = system.payload.mass_kg * (np.array([0.0, 0.0, g]) + a_L)   # what the cables carry
+    need = float(np.linalg.norm(load))
+    e = load / need if need > 0 else np.array([0.0, 0.0, 1.0])
+    w = system.masses_kg[:, None] * (np.array([0.0, 0.0, g]) + acc)
+    F = system.usable_thrusts_n
+    c = x[:3 * n].reshape(n, 3) - attachment_points(system, pos, R)
+    u = c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-12)
+    held = float(max_support_n(w, F, u, e).sum())
+    straight = float(max_support_n(w, F, np.tile(e, (n, 1)), e).sum())
+    weight = "weight" if not np.any(a_L) else "weight and inertia"
+    head = (f"the team is at its thrust limit ({len(at_limit)} of {n} drones at "
+            f"max_thrust{' x thrust_margin' if system.constraints.thrust_margin < 1 else ''})")
+    if straight < need:
+        room = f"even straight above the payload they would lack {need - straight:.3g} N"
+    else:
+        room = (f"straight above the payload they would have only {straight - need:.3g} N "
+                f"({100 * (straight - need) / need:.2g} % of its {need:.4g} N {weight}) to spare, "
+                f"and the safe distances and cable lengths tilt the cables more than that allows")
+    short = need - held
+    if short > 1e-6 * need:
+        room += (f"; as tilted as at the least-infeasible point they hold at most {held:.4g} N: "
+                 f"{short:.3g} N of the payload's {weight} cannot be carried")
+    return f"{head}: {room}; raise max_thrust, lighten the payload or add drones"

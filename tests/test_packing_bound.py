@@ -1,0 +1,147 @@
+"""The packing (volume) pre-check and the thrust-limit lead of the infeasibility diagnosis.
+
+Volumes are checked against hand formulas (a spherical shell; a ball cut to a shell, integrated
+over radii with scipy's quad) and the column bound against seeded Monte Carlo; the
+"just feasible" team is the 8-point Tammes configuration (largest safe distance 1.2156 m).
+"""
+
+import json
+import re
+
+import numpy as np
+import pytest
+import yaml
+from scipy.integrate import quad
+
+import cli
+from conftest import DATA
+from formation_opt.formation import necessary_conditions, solve_formation
+from formation_opt.formation._packing import packing_volumes, room_upper_bound_m3
+from formation_opt.model import load_system
+
+
+def hook_team(tmp_path, n, d, *, mass=1.0, length=1.0, name="hook.yaml"):
+    """``n`` drones (0.5 kg, 40 N) on one attachment point, cables ``length``, safe distance d."""
+    data = {"name": "hook", "gravity": 9.81,
+            "payload": {"mass": mass, "attachments": [[0.0, 0.0, 0.0]] * n},
+            "drones": [{"name": f"d{i + 1}", "mass": 0.5, "cable_length": length,
+                        "max_thrust": 40.0, "power_coeff": 1.0} for i in range(n)],
+            "constraints": {"safe_distance": d}, "controller": {"model": "integral"},
+            "mission": {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 2.0]}]}}
+    f = tmp_path / name
+    f.write_text(yaml.safe_dump(data))
+    return f
+
+
+def ball_in_shell_m3(L, r, t):
+    """Hand: volume of B(q, r) with ||q|| = L inside L - t <= ||x|| <= L + t, as the integral
+    over radii rho of the area of the sphere of radius rho within r of q (a cap)."""
+    def cap(rho):
+        cos0 = np.clip((rho ** 2 + L ** 2 - r ** 2) / (2 * rho * L), -1.0, 1.0)
+        return 2 * np.pi * rho ** 2 * (1 - cos0)
+    return quad(cap, L - t, L + t, epsabs=1e-12)[0]
+
+
+def test_column_bound_is_an_upper_bound_close_to_monte_carlo():
+    # one ball: exact 4/3 pi; random shells: seeded Monte Carlo (an independent estimate)
+    one = room_upper_bound_m3(np.zeros((1, 3)), [1.0], [0.0])
+    assert 4 / 3 * np.pi <= one <= 1.03 * 4 / 3 * np.pi
+    rng = np.random.default_rng(7)
+    c = rng.uniform(-1, 1, (6, 3))
+    R = rng.uniform(0.6, 1.2, 6)
+    rho = 0.5 * R
+    bound = room_upper_bound_m3(c, R, rho, z_lo=-0.5, z_hi=np.inf)
+    lo, hi = c.min(0) - R.max(), c.max(0) + R.max()
+    pts = rng.uniform(lo, hi, (400_000, 3))
+    dist = np.linalg.norm(pts[:, None, :] - c[None], axis=2)
+    inside = np.any((dist <= R) & (dist >= rho), axis=1) & (pts[:, 2] >= -0.5)
+    box = np.prod(hi - lo)
+    mc = inside.mean() * box
+    se = np.sqrt(inside.mean() * (1 - inside.mean()) / len(pts)) * box
+    assert bound >= mc - 4 * se
+    assert bound <= 1.08 * mc
+
+
+def test_hook_team_refused_before_any_start_with_hand_volumes(tmp_path):
+    # 12 drones on one hook, 1 m cables, d = 1.2 m: the shells of half-thickness t = 0.15 m
+    # (0.25 d/2) around the unit sphere hold 4/3 pi (1.15^3 - 0.85^3) = 3.798 m^3; each
+    # drone's ball cut to that shell needs ball_in_shell_m3(1, 0.6, 0.15) = 0.3322 m^3
+    s = load_system(hook_team(tmp_path, 12, 1.2))
+    need_hand = 12 * ball_in_shell_m3(1.0, 0.6, 0.15)
+    room_hand = 4 / 3 * np.pi * (1.15 ** 3 - 0.85 ** 3)
+    assert need_hand > room_hand                     # the hand computation refuses it
+    need, room = packing_volumes(s, np.zeros(3), np.eye(3), fraction=0.25)
+    assert need == pytest.approx(need_hand, rel=1e-4)
+    assert room == pytest.approx(room_hand, rel=5e-4) and room >= room_hand   # (+ tolerances)
+    msg = [m for m in necessary_conditions(s, [0, 0, 2.0], np.eye(3)) if m.startswith("packing")]
+    assert len(msg) == 1
+    nums = [float(v) for v in re.findall(r"([\d.]+) m\^3", msg[0])]
+    assert nums == [pytest.approx(need_hand, rel=1e-3), pytest.approx(room_hand, rel=1e-3)]
+    # the cap bound n pi rho^2 <= 4 pi L^2 of the thin-shell limit: below 4 / sqrt(12) = 1.155 m
+    thr = float(re.search(r"below ([\d.]+) m", msg[0]).group(1))
+    assert 1.0515 < thr < 1.2              # above the icosahedron's 1.0515 m (feasible)
+    assert "at most 11 drones" in msg[0]
+    res = solve_formation(s, [0, 0, 2.0])
+    assert res.status.value == "infeasible" and res.n_starts == 0 and "packing" in res.message
+
+
+def test_just_feasible_team_is_not_refused_and_solves(tmp_path):
+    # 8 drones on a hook: the square antiprism keeps them 1.2156 m apart on unit cables (the
+    # Tammes number for 8 points, 74.86 degrees); at 1.21 m a formation exists
+    s = load_system(hook_team(tmp_path, 8, 1.21))
+    assert not [m for m in necessary_conditions(s, [0, 0, 2.0], np.eye(3)) if "packing" in m]
+    res = solve_formation(s, [0, 0, 2.0])
+    assert res.success
+    q = res.positions_m
+    gaps = [np.linalg.norm(q[i] - q[j]) for i in range(8) for j in range(i + 1, 8)]
+    assert min(gaps) >= 1.21 - 1e-6
+
+
+def test_bundled_missions_are_not_refused():
+    for f in sorted(DATA.glob("*.yaml")):
+        try:
+            s = load_system(f)
+        except Exception:       # study and calibration files: not a mission
+            continue
+        for w in s.waypoints or []:
+            need, room = packing_volumes(s, w.position_m, w.rotation)
+            assert need < room, f.name
+            assert not [m for m in necessary_conditions(s, w.position_m, w.rotation)
+                        if m.startswith("packing")], f.name
+
+
+def test_cli_refuses_over_packed_mission_with_the_numbers(tmp_path, capsys):
+    f = hook_team(tmp_path, 12, 1.2)
+    out = tmp_path / "out"
+    rc = cli.main(["solve", str(f), "-o", str(out), "--quiet", "--no-trajectory"])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "infeasible" in err and "packing: 12 drones at safe distance 1.2 m need 3.987 m^3" in err
+    assert "reduce safe_distance below" in err
+    # the files a failed solve writes (as on main for an infeasible waypoint)
+    assert sorted(p.name for p in out.iterdir()) == [".formation-opt-manifest.json",
+                                                     "formations.csv", "formations.png",
+                                                     "summary.json"]
+    wp = json.loads((out / "summary.json").read_text())["waypoints"][0]
+    assert wp["status"] == "infeasible" and wp["n_starts"] == 0 and "packing" in wp["message"]
+
+
+def test_thrust_limit_leads_the_diagnosis(tmp_path):
+    # 3 drones (0.6 kg, 30 N) on a point mass of 6.3 kg, 1 m cables 1 m apart: total lift
+    # 90 N > 79.5 N weight passes the lift check, but the cables must tilt (an equilateral
+    # triangle of side 1 m on the unit sphere: 35.3 degrees), where each drone holds at most
+    # 20.4 N < 61.8 / 3 N. Straight up they would have 3 (30 - 0.6 g) - 6.3 g = 10.5 N to spare.
+    data = {"name": "heavy 3", "gravity": 9.81,
+            "payload": {"mass": 6.3, "attachments": [[0.0, 0.0, 0.0]] * 3},
+            "drones": [{"name": f"d{i + 1}", "mass": 0.6, "cable_length": 1.0,
+                        "max_thrust": 30.0, "power_coeff": 1.0} for i in range(3)],
+            "constraints": {"safe_distance": 1.0}, "controller": {"model": "integral"}}
+    f = tmp_path / "heavy3.yaml"
+    f.write_text(yaml.safe_dump(data))
+    res = solve_formation(load_system(f), [0, 0, 2.0])
+    assert res.status.value == "infeasible"
+    spare = 3 * (30 - 0.6 * 9.81) - 6.3 * 9.81
+    assert res.message.startswith("the team is at its thrust limit (3 of 3 drones at max_thrust)")
+    assert f"only {spare:.3g} N" in res.message
+    assert "raise max_thrust, lighten the payload or add drones" in res.message
+    assert res.message.index("thrust limit") < res.message.index("at the least-infeasible point")
