@@ -16,7 +16,6 @@ from scipy.integrate import quad
 import cli
 from conftest import DATA
 from formation_opt.formation import necessary_conditions, solve_formation
-from formation_opt.formation._packing import packing_volumes, room_upper_bound_m3
 from formation_opt.model import load_system
 
 
@@ -43,6 +42,8 @@ def ball_in_shell_m3(L, r, t):
 
 
 def test_column_bound_is_an_upper_bound_close_to_monte_carlo():
+    from formation_opt.formation._packing import room_upper_bound_m3
+
     # one ball: exact 4/3 pi; random shells: seeded Monte Carlo (an independent estimate)
     one = room_upper_bound_m3(np.zeros((1, 3)), [1.0], [0.0])
     assert 4 / 3 * np.pi <= one <= 1.03 * 4 / 3 * np.pi
@@ -66,6 +67,8 @@ def test_hook_team_refused_before_any_start_with_hand_volumes(tmp_path):
     # 12 drones on one hook, 1 m cables, d = 1.2 m: the shells of half-thickness t = 0.15 m
     # (0.25 d/2) around the unit sphere hold 4/3 pi (1.15^3 - 0.85^3) = 3.798 m^3; each
     # drone's ball cut to that shell needs ball_in_shell_m3(1, 0.6, 0.15) = 0.3322 m^3
+    from formation_opt.formation._packing import packing_volumes
+
     s = load_system(hook_team(tmp_path, 12, 1.2))
     need_hand = 12 * ball_in_shell_m3(1.0, 0.6, 0.15)
     room_hand = 4 / 3 * np.pi * (1.15 ** 3 - 0.85 ** 3)
@@ -95,9 +98,17 @@ def test_just_feasible_team_is_not_refused_and_solves(tmp_path):
     q = res.positions_m
     gaps = [np.linalg.norm(q[i] - q[j]) for i in range(8) for j in range(i + 1, 8)]
     assert min(gaps) >= 1.21 - 1e-6
+    # the same team at 1.5 m, beyond the cap bound 8 pi (d/2)^2 <= 4 pi L^2 (d <= 1.414 m),
+    # is refused before any start
+    far = load_system(hook_team(tmp_path, 8, 1.5, name="far.yaml"))
+    res = solve_formation(far, [0, 0, 2.0])
+    assert res.status.value == "infeasible" and res.n_starts == 0
+    assert res.message.startswith("packing: 8 drones at safe distance 1.5 m")
 
 
 def test_bundled_missions_are_not_refused():
+    from formation_opt.formation._packing import packing_volumes
+
     for f in sorted(DATA.glob("*.yaml")):
         try:
             s = load_system(f)
