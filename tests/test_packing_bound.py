@@ -156,3 +156,47 @@ def test_thrust_limit_leads_the_diagnosis(tmp_path):
     assert f"only {spare:.3g} N" in res.message
     assert "raise max_thrust, lighten the payload or add drones" in res.message
     assert res.message.index("thrust limit") < res.message.index("at the least-infeasible point")
+
+
+def point_mass_3(tmp_path, mass):
+    data = {"name": "point mass 3", "gravity": 9.81,
+            "payload": {"mass": mass, "attachments": [[0.0, 0.0, 0.0]] * 3},
+            "drones": [{"name": f"d{i + 1}", "mass": 0.6, "cable_length": 1.0,
+                        "max_thrust": 30.0, "power_coeff": 1.0} for i in range(3)],
+            "constraints": {"safe_distance": 1.0}, "controller": {"model": "integral"}}
+    f = tmp_path / f"pm3_{mass}.yaml"
+    f.write_text(yaml.safe_dump(data))
+    return load_system(f)
+
+
+def support(c, a=0.6 * 9.81, F=30.0):
+    """Hand: the most a drone (weight a, thrust F) pulls up on a cable at cos(tilt) = c."""
+    return c * np.sqrt(a ** 2 * c ** 2 + F ** 2 - a ** 2) - a * c ** 2
+
+
+def test_tilt_bound_refuses_a_point_mass_the_tilted_cables_cannot_hold(tmp_path):
+    # 3 drones 1 m apart on unit cables from one point: a pair with equal tilts alpha is at
+    # most sqrt((2 sin a)^2 + (1 - cos a)^2) apart, 1 m from 3c^2 + 2c - 4 = 0 on; weights 1/2
+    # on the three pairs bound the lift by 3 V(c) = 64.48 N. 6.7 kg (65.73 N) is refused.
+    c = (-2 + np.sqrt(52)) / 6
+    hand = 3 * support(c)
+    assert hand == pytest.approx(64.476, abs=1e-3)
+    res = solve_formation(point_mass_3(tmp_path, 6.7), [0, 0, 2.0])
+    assert res.status.value == "infeasible" and res.n_starts == 0
+    assert res.message.startswith("thrust and tilt:")
+    held = float(re.search(r"at most ([\d.]+) N", res.message).group(1))
+    assert hand <= held <= 1.01 * hand                  # the grid bound: above, and close
+    assert "of the payload's 65.73 N weight" in res.message
+
+
+def test_tilt_bound_lets_the_heaviest_feasible_point_mass_through(tmp_path):
+    # the best the three can do is the equilateral triangle of side 1 m around the vertical
+    # (tilt arcsin(1 / sqrt 3)): 3 V(sqrt(2/3)) = 61.24 N, i.e. 6.2426 kg; 6.24 kg solves
+    limit = 3 * support(np.sqrt(2 / 3)) / 9.81
+    assert limit == pytest.approx(6.2426, abs=1e-4)
+    s = point_mass_3(tmp_path, 6.24)
+    assert necessary_conditions(s, [0, 0, 2.0], np.eye(3)) == []
+    from formation_opt.formation._tilt import tilt_bound
+    held, need, _ = tilt_bound(s, np.eye(3))
+    assert held > need
+    assert solve_formation(s, [0, 0, 2.0]).success

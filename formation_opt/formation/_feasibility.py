@@ -12,6 +12,7 @@ import numpy as np
 from ..model import System, attachment_points
 from ._packing import packing_condition
 from ._problem import FormationProblem
+from ._tilt import tilt_condition
 
 
 def necessary_conditions(system: System, position_m, rotation,
@@ -58,6 +59,10 @@ def necessary_conditions(system: System, position_m, rotation,
         out.append(f"thrust limits: the drones can lift at most {lift:.3f} N in total{within} but "
                    f"drones and payload weigh {total:.3f} N (payload too heavy by "
                    f"{(total - lift) / s.gravity:.3f} kg)")
+    elif motion is None:
+        tilted = tilt_condition(s, Rm)
+        if tilted:
+            out.append(tilted)
     # ||q_i - q_j|| <= ||p_i - p_j|| + l_i + l_j
     r = s.payload.attachments_m
     L = s.cable_lengths_m
