@@ -83,9 +83,6 @@ def necessary_conditions(system: System, position_m, rotation,
         out.append(f"safe distance: {len(short)} pairs cannot be as far apart as the safe "
                    f"distance (up to {dmax:.3f} m) on their cables; at most: {listed}{more} "
                    f"(cables too short)")
-    packed = packing_condition(s, pos, Rm) if not short else None
-    if packed:
-        out.append(packed)
     if problem is not None and problem.pose_basis.shape[0]:
         # moment components no cable force can change (two drones, collinear attachments)
         a_L = np.zeros(3) if motion is None else motion.payload_accel_mps2
@@ -120,4 +117,8 @@ def necessary_conditions(system: System, position_m, rotation,
             i, j = int(np.argmax(lo_reach)), int(np.argmin(hi_reach))
             out.append(f"equal altitude: no common altitude is reachable ({names[j]} reaches at "
                        f"most {hi_reach[j]:.3f} m, {names[i]} at least {lo_reach[i]:.3f} m)")
+    if not out:   # (the costliest check, and less specific than any of the above)
+        packed = packing_condition(s, pos, Rm)
+        if packed:
+            out.append(packed)
     return out

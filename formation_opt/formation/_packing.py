@@ -225,7 +225,7 @@ def packing_condition(system: System, position_m, rotation) -> str | None:
     pos, Rm = (np.zeros(3), np.eye(3)) if key[1] is None else (position_m, rotation)
     res = _assess(system, pos, Rm, 1.0, None)
     bad = [x for x in res if x[1] > x[2]]
-    msg = None if not bad else _message(system, pos, Rm, res, max(bad, key=lambda x: x[1] / x[2]))
+    msg = None if not bad else _message(system, pos, Rm, res, max(bad, key=lambda x: x[1] / max(x[2], 1e-300)))
     if len(_CACHE) > 64:
         _CACHE.clear()
     _CACHE[key[0]] = (system, key[1], msg)
