@@ -200,3 +200,27 @@ def test_tilt_bound_lets_the_heaviest_feasible_point_mass_through(tmp_path):
     held, need, _ = tilt_bound(s, np.eye(3))
     assert held > need
     assert solve_formation(s, [0, 0, 2.0]).success
+
+
+def test_altitude_bound_cuts_the_room(tmp_path):
+    # 10 drones on a hook, d = 1.2 m, unit cables: without altitude bounds the thin shells hold
+    # them (10 pi 0.6^2 < 4 pi); with min_altitude at the payload's height the balls must lie
+    # above z_L - 0.6 m and the shells of half-thickness 0.15 m keep
+    # [4/3 pi R^3 - pi a^2 (3 R - a) / 3] for R = 1.15, 0.85 (caps of height a = R - 0.6 cut off)
+    f = hook_team(tmp_path, 10, 1.2)
+    assert not necessary_conditions(load_system(f), [0, 0, 2.0], np.eye(3))
+    d = yaml.safe_load(f.read_text())
+    d["constraints"]["min_altitude"] = 2.0
+    f.write_text(yaml.safe_dump(d))
+    s = load_system(f)
+
+    def above(R, h=0.6):
+        a = R - h
+        return 4 / 3 * np.pi * R ** 3 - np.pi * a ** 2 * (3 * R - a) / 3
+    room_hand = above(1.15) - above(0.85)
+    need_hand = 10 * ball_in_shell_m3(1.0, 0.6, 0.15)
+    msg = necessary_conditions(s, [0, 0, 2.0], np.eye(3))
+    assert len(msg) == 1 and msg[0].startswith("packing: 10 drones")
+    nums = [float(v) for v in re.findall(r"([\d.]+) m\^3", msg[0])]
+    assert nums == [pytest.approx(need_hand, rel=1e-3), pytest.approx(room_hand, rel=1e-3)]
+    assert not necessary_conditions(s, [0, 0, 2.7], np.eye(3))   # higher up: room enough

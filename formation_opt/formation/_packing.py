@@ -142,7 +142,8 @@ SHELL_FRACTIONS = (1.0, 0.75, 0.5, 0.25)   # half-thicknesses t = fraction x r_i
 
 
 def packing_volumes(system: System, position_m, rotation, scale: float = 1.0,
-                    fraction: float = 1.0, cells: int = _CELLS) -> tuple[float, float]:
+                    fraction: float = 1.0, cells: int = _CELLS, fast: bool = True
+                    ) -> tuple[float, float]:
     """What the drones' disjoint sets need and an upper bound on the room they have, in m^3.
 
     With ``t_i = fraction * r_i`` drone i's set is its ball ``B(q_i, r_i)`` cut to the shell
@@ -160,6 +161,8 @@ def packing_volumes(system: System, position_m, rotation, scale: float = 1.0,
         Shell half-thickness as a fraction of ``r_i`` (``0 < fraction <= 1``).
     cells : int
         Columns per side of :func:`room_upper_bound_m3`.
+    fast : bool
+        Skip the union (``room = inf``) when the largest single shell holds ``need``.
 
     Returns
     -------
@@ -179,7 +182,7 @@ def packing_volumes(system: System, position_m, rotation, scale: float = 1.0,
     lo, hi = _slab(system, r)
     # fast path: the union holds at least the largest single shell (exact volume)
     one = _ball_slab_m3(R, p[:, 2], lo, hi) - _ball_slab_m3(rho, p[:, 2], lo, hi)
-    if need <= float(one.max()):
+    if fast and need <= float(one.max()):
         return need, float("inf")
     if np.ptp(p, axis=0).max() <= _LENGTH_TOL_M:
         # one attachment point (a point-mass payload): concentric shells, the union exactly
@@ -199,14 +202,15 @@ def _concentric_m3(R: np.ndarray, rho: np.ndarray, cz: float, lo: float, hi: flo
     return total
 
 
-def _assess(system: System, pos, Rm, scale: float, cells: int | None) -> list[tuple]:
+def _assess(system: System, pos, Rm, scale: float, cells: int | None,
+            fractions=SHELL_FRACTIONS, fast: bool = True) -> list[tuple]:
     """``(fraction, need, room)`` for every shell thickness; ``cells=None``: 64 columns a side,
     refined to ``_CELLS`` where the coarse bound is within 10 % of deciding."""
     out = []
-    for f in SHELL_FRACTIONS:
-        need, room = packing_volumes(system, pos, Rm, scale, f, cells or 64)
+    for f in fractions:
+        need, room = packing_volumes(system, pos, Rm, scale, f, cells or 64, fast)
         if cells is None and 0.9 * room < need <= room:
-            need, room = packing_volumes(system, pos, Rm, scale, f, _CELLS)
+            need, room = packing_volumes(system, pos, Rm, scale, f, _CELLS, fast)
         out.append((f, need, room))
     return out
 
@@ -216,33 +220,66 @@ def packing_condition(system: System, position_m, rotation) -> str | None:
 
     Every shell thickness of ``SHELL_FRACTIONS`` gives a necessary condition; the message
     reports the most violated one, the number of drones the bound leaves room for and the
-    safe distance from which it refuses (bisected on the coarse grid).
+    safe distance from which it refuses (bisected on the coarse grid). Without altitude bounds
+    the union's volume is the same at every pose: one answer per system, computed in the
+    payload frame. Where altitude bounds cut a shell the room is smaller: that pose is bounded
+    with them too, when the volumes without them are within a factor 2 (skipping it only ever
+    forgoes a refusal).
     """
-    key = _cache_key(system, position_m, rotation)
-    hit = _CACHE.get(key[0])
-    if hit is not None and hit[0] is system and hit[1] == key[1]:
+    msg, ratios = _free(system)
+    near = tuple(f for f, q in zip(SHELL_FRACTIONS, ratios) if q >= 0.5)
+    if msg is not None or not near or not _slab_cuts(system, position_m, rotation):
+        return msg
+    key = (tuple(np.asarray(position_m, float).tolist()),
+           tuple(np.asarray(rotation, float).ravel().tolist()))
+    hit = _POSE.get(id(system))
+    if hit is not None and hit[0] is system and hit[1] == key:
         return hit[2]
-    pos, Rm = (np.zeros(3), np.eye(3)) if key[1] is None else (position_m, rotation)
-    res = _assess(system, pos, Rm, 1.0, None)
-    bad = [x for x in res if x[1] > x[2]]
-    msg = None if not bad else _message(system, pos, Rm, res, max(bad, key=lambda x: x[1] / max(x[2], 1e-300)))
-    if len(_CACHE) > 64:
-        _CACHE.clear()
-    _CACHE[key[0]] = (system, key[1], msg)
+    msg = _verdict(system, position_m, rotation, near)[0]
+    _remember(_POSE, system, (system, key, msg))
     return msg
 
 
-_CACHE: dict = {}
+_FREE: dict = {}   # id(system) -> (system, message, need / room per fraction) without altitude bounds
+_POSE: dict = {}   # id(system) -> (system, pose, message) of the last pose the bounds cut
 
 
-def _cache_key(system: System, position_m, rotation) -> tuple:
-    """Without altitude bounds the union's volume is the same at every pose: one answer per
-    system (computed in the payload frame); with them, one per pose."""
+def _remember(cache: dict, system: System, entry: tuple) -> None:
+    if len(cache) > 64:
+        cache.clear()
+    cache[id(system)] = entry
+
+
+def _free(system: System) -> tuple[str | None, list[float]]:
+    hit = _FREE.get(id(system))
+    if hit is not None and hit[0] is system:
+        return hit[1], hit[2]
+    from dataclasses import replace
+
     c = system.constraints
-    if c.min_altitude_m is None and c.max_altitude_m is None:
-        return id(system), None
-    return id(system), (tuple(np.asarray(position_m, float).tolist()),
-                        tuple(np.asarray(rotation, float).ravel().tolist()))
+    free = replace(system, constraints=replace(c, min_altitude_m=None, max_altitude_m=None)) \
+        if c.min_altitude_m is not None or c.max_altitude_m is not None else system
+    msg, ratios = _verdict(free, np.zeros(3), np.eye(3), SHELL_FRACTIONS, fast=False)
+    _remember(_FREE, system, (system, msg, ratios))
+    return msg, ratios
+
+
+def _slab_cuts(system: System, position_m, rotation) -> bool:
+    r = packing_radii_m(system)
+    lo, hi = _slab(system, r)
+    z = attachment_points(system, position_m, rotation)[:, 2]
+    reach = system.cable_lengths_m + r + 2 * _LENGTH_TOL_M
+    return float(np.min(z - reach)) < lo or float(np.max(z + reach)) > hi
+
+
+def _verdict(system: System, pos, Rm, fractions, fast: bool = True
+             ) -> tuple[str | None, list[float]]:
+    """The message (None: not refused) and need / room per fraction at this pose."""
+    res = _assess(system, pos, Rm, 1.0, None, fractions, fast)
+    ratios = [need / room if room > 0 else np.inf for _, need, room in res]
+    worst = int(np.argmax(ratios))
+    msg = _message(system, pos, Rm, res, res[worst]) if ratios[worst] > 1.0 else None
+    return msg, [float(q) for q in ratios]
 
 
 def _message(system: System, pos, Rm, res: list[tuple], worst: tuple) -> str:
