@@ -154,6 +154,7 @@ def test_thrust_limit_leads_the_diagnosis(tmp_path):
     spare = 3 * (30 - 0.6 * 9.81) - 6.3 * 9.81
     assert res.message.startswith("the team is at its thrust limit (3 of 3 drones at max_thrust)")
     assert f"only {spare:.3g} N" in res.message
+    assert "keeping the safe distances tilts the cables" in res.message
     assert "raise max_thrust, lighten the payload or add drones" in res.message
     assert res.message.index("thrust limit") < res.message.index("at the least-infeasible point")
 

@@ -86,10 +86,19 @@ def thrust_cause(system: System, x: np.ndarray, par: np.ndarray, viol) -> str | 
         room = f"even straight above the payload they would lack {need - straight:.3g} N"
     else:
         room = (f"straight above the payload they would have only {straight - need:.3g} N "
-                f"({100 * (straight - need) / need:.2g} % of its {need:.4g} N {weight}) to spare, "
-                f"and the safe distances and cable lengths tilt the cables more than that allows")
+                f"({100 * (straight - need) / need:.2g} % of its {need:.4g} N {weight}) to spare")
+        if _must_tilt(system, pos, R):
+            room += ", and keeping the safe distances tilts the cables, which costs lift"
     short = need - held
     if short > 1e-6 * need:
         room += (f"; as tilted as at the least-infeasible point they hold at most {held:.4g} N: "
                  f"{short:.3g} N of the payload's {weight} cannot be carried")
     return f"{head}: {room}; raise max_thrust, lighten the payload or add drones"
+
+
+def _must_tilt(system: System, pos, R) -> bool:
+    """Some pair would be closer than its safe distance with both cables vertical."""
+    p = attachment_points(system, pos, R) + system.cable_lengths_m[:, None] * np.array([0, 0, 1.0])
+    iu, ju = np.triu_indices(system.n, 1)
+    gap = np.linalg.norm(p[iu] - p[ju], axis=1)
+    return bool(np.any(gap < np.asarray(system.constraints.safe_distance_m)[iu, ju]))
