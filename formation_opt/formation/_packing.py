@@ -10,9 +10,14 @@ region have at most its volume, so
 
     sum_i 4/3 pi r_i^3  <=  vol( union_i shell_i  intersected with the slab )
 
-is necessary for any formation (density 1: no packing density is assumed). The right-hand
-side is bounded from above column by column (:func:`room_upper_bound_m3`), so the test can only
-refuse a team that has no formation. docs/model.md, "Feasibility pre-checks", has the derivation.
+is necessary for any formation (density 1: no packing density is assumed). Thinner shells
+``l_i - t <= ||x - p_i|| <= l_i + t`` (``t < r_i``) give more conditions of the same kind: the
+part of ball ``i`` inside its shell has a volume independent of where ``q_i`` sits on its cable
+sphere (two-ball lenses), and those parts are disjoint too; drones sharing one hook are caught
+by thin shells (the cap bound ``n pi r^2 <= 4 pi l^2`` in the limit). The right-hand side is
+bounded from above column by column (:func:`room_upper_bound_m3`; exact for one attachment
+point), and lengths get the verifier's tolerance, so the test only refuses teams that have no
+formation. docs/model.md, "Feasibility pre-checks", has the derivation.
 """
 
 from __future__ import annotations
