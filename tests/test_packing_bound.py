@@ -225,3 +225,16 @@ def test_altitude_bound_cuts_the_room(tmp_path):
     nums = [float(v) for v in re.findall(r"([\d.]+) m\^3", msg[0])]
     assert nums == [pytest.approx(need_hand, rel=1e-3), pytest.approx(room_hand, rel=1e-3)]
     assert not necessary_conditions(s, [0, 0, 2.7], np.eye(3))   # higher up: room enough
+
+
+def test_crowded_team_diagnosis_leads_with_the_safe_distances(tmp_path):
+    # 10 drones on a hook at d = 1.2 m: no formation (the best 10 points on the unit sphere are
+    # 1.0912 m apart, Tammes), but the volume bound does not prove it: the thin shells are
+    # 10 ball_in_shell / (4/3 pi (1.15^3 - 0.85^3)) = 87 % full. The diagnosis says so first.
+    fill = 10 * ball_in_shell_m3(1.0, 0.6, 0.15) / (4 / 3 * np.pi * (1.15 ** 3 - 0.85 ** 3))
+    s = load_system(hook_team(tmp_path, 10, 1.2))
+    res = solve_formation(s, [0, 0, 2.0])
+    assert res.status.value == "infeasible" and res.n_starts > 0
+    assert res.message.startswith("the team looks too crowded for its cables: the drones' "
+                                  f"safe-distance balls fill {100 * fill:.0f} % of the room")
+    assert "reduce safe_distance, lengthen the cables or use fewer drones" in res.message

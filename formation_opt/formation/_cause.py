@@ -2,7 +2,9 @@
 
 When (nearly) every drone's thrust limit is binding at IPOPT's least-infeasible point, the
 violated rows it lists (a cable too short by some centimetres, a pair too close) are symptoms:
-the team cannot hold the payload up. :func:`thrust_cause` says so first, with the numbers.
+the team cannot hold the payload up. :func:`thrust_cause` says so first, with the numbers; and
+:func:`crowding_cause` points at the safe distances when the team fills most of the room the
+packing bound allows.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import numpy as np
 from ..model import System, attachment_points
 
 NEARLY_ALL = 0.8   # the thrust limit binds for at least this fraction of the drones
+CROWDED = 0.5      # the volume bound finds the room at least this full
 
 
 def max_support_n(weights_n: np.ndarray, limits_n: np.ndarray, directions: np.ndarray,
@@ -102,3 +105,31 @@ def _must_tilt(system: System, pos, R) -> bool:
     iu, ju = np.triu_indices(system.n, 1)
     gap = np.linalg.norm(p[iu] - p[ju], axis=1)
     return bool(np.any(gap < np.asarray(system.constraints.safe_distance_m)[iu, ju]))
+
+
+def crowding_cause(system: System, x: np.ndarray, par: np.ndarray, viol) -> str | None:
+    """The lead sentence when the least-infeasible point breaks cable lengths or safe distances
+    and the volume bound (``_packing``) finds the room at least half full, else None.
+
+    It proves nothing below 100 % (the bound would have refused the team before the solve).
+    """
+    from ._packing import packing_fill
+
+    bad = [g for v, g, _ in viol if v > 0]
+    if x is None or not bad or bad[0] not in ("safe_distance", "cable_length"):
+        return None
+    fill = packing_fill(system, par[:3], par[3:12].reshape(3, 3, order="F"))
+    if fill < CROWDED:
+        return None
+    n = system.n
+    q = x[:3 * n].reshape(n, 3)
+    iu, ju = np.triu_indices(n, 1)
+    dist = np.linalg.norm(q[iu] - q[ju], axis=1)
+    d = np.asarray(system.constraints.safe_distance_m)[iu, ju]
+    close = dist < d - 1e-6
+    pairs = (f"; at the least-infeasible point {int(close.sum())} pairs are closer than their "
+             f"safe distance (by up to {float(np.max(d[close] - dist[close])):.3g} m)"
+             if close.any() else "")
+    return (f"the team looks too crowded for its cables: the drones' safe-distance balls fill "
+            f"{100 * fill:.0f} % of the room the volume bound allows (a proof only above 100 %)"
+            f"{pairs}; reduce safe_distance, lengthen the cables or use fewer drones")

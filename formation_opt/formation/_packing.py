@@ -245,6 +245,14 @@ def packing_condition(system: System, position_m, rotation) -> str | None:
     return msg
 
 
+def packing_fill(system: System, position_m, rotation) -> float:
+    """The largest ``need / room`` of the bound at this pose (refused above 1)."""
+    ratios = _free(system)[1]
+    if _slab_cuts(system, position_m, rotation):
+        ratios = _verdict(system, position_m, rotation, SHELL_FRACTIONS, fast=False)[1]
+    return float(max(ratios))
+
+
 _FREE: dict = {}   # id(system) -> (system, message, need / room per fraction) without altitude bounds
 _POSE: dict = {}   # id(system) -> (system, pose, message) of the last pose the bounds cut
 

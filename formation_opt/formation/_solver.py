@@ -33,7 +33,7 @@ from ..model import (
     thrust_vectors,
     vertical_lower_bound,
 )
-from ._cause import thrust_cause
+from ._cause import crowding_cause, thrust_cause
 from ._dynamic import Motion
 from ._feasibility import necessary_conditions
 from ._nlp import CompiledNLP, build_nlp, describe_violations, raw_answer, violations
@@ -474,7 +474,8 @@ class FormationSolver(StartsMixin, RowsMixin):
         scored = [(violations(self.nlp, a.x, par), a) for a in attempts]
         viol, a = min(scored, key=lambda va: sum(v for v, _, _ in va[0]))
         status = Status.INFEASIBLE if all(x.status is Status.INFEASIBLE for x in attempts) else a.status
-        lead = thrust_cause(self.system, a.x, par, viol)   # the cause to act on, first
+        lead = (thrust_cause(self.system, a.x, par, viol)   # the cause to act on, first
+                or crowding_cause(self.system, a.x, par, viol))
         msg = (f"{lead}; " if lead else "") + (f"no feasible formation found from {len(attempts)} starts "
                f"(IPOPT: {a.backend_status}); at the least-infeasible point: "
                + describe_violations(viol, self.system.names))
