@@ -1,8 +1,9 @@
 """Cheap necessary conditions for a formation to exist, checked before any solve.
 
 Each failed condition names the binding constraint, so an infeasible request (a payload too
-heavy, cables too short for the safe distance, an altitude window the cables cannot reach) is
-diagnosed without running IPOPT.
+heavy, cables too short for the safe distance, an altitude window the cables cannot reach, a
+team too crowded for its cables (``_packing``), a payload the tilted cables cannot hold
+(``_tilt``)) is diagnosed without running IPOPT.
 """
 
 from __future__ import annotations
