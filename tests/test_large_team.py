@@ -245,9 +245,12 @@ def test_continuation_answer_is_verified_against_all_pairs():
         fo.SolverOptions(continuation=1.0)
 
 
-def test_growth_rounds_extend_the_progress_plan():
+def test_growth_rounds_extend_the_progress_plan(monkeypatch):
     """A growth round's re-solves are announced through ``on_plan`` (the CLI's progress total
-    grows with them: it used to print "N solves (about M planned)" for the rest of the run)."""
+    grows with them: it used to print "N solves (about M planned)" for the rest of the run).
+    (The clearance rows of cable pairs close in the starts are left out, so that the starts
+    break a clearance and are solved again.)"""
+    monkeypatch.setattr("formation_opt.formation._rows.CLEARANCE_COVER_FACTOR", 0.0)
     system = fo.system_from_dict(ring_team_data(20), source="ring20.yaml")
     sol = fo.FormationSolver(system, fo.SolverOptions(seed=0))
     runs, plan = [], [4]

@@ -35,15 +35,17 @@ def flown(tmp_path_factory):
     data = ring_team_data(N)
     data["mission"] = {"waypoints": WAYPOINTS}
     system = fo.system_from_dict(data, source="ring22.yaml")
-    # (the barrier update pinned: this case is about the trajectory, and the formations a
-    # multistart lands on depend on it)
-    solver = fo.FormationSolver(system, fo.SolverOptions(seed=0, starts=8,
-                                                         ipopt={"mu_strategy": "adaptive"}))
-    mission = fo.solve_mission(system, solver=solver)
-    assert mission.success
-    out = tmp_path_factory.mktemp("kinks")
-    report = fo.write_trajectories(system, mission, out, solver=solver, plot=False)
-    return system, solver, mission, report, out
+    # (the barrier update and the starts' clearance rows pinned: this case is about the
+    # trajectory, and the formations a multistart lands on depend on both)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("formation_opt.formation._rows.CLEARANCE_COVER_FACTOR", 0.0)
+        solver = fo.FormationSolver(system, fo.SolverOptions(seed=0, starts=8,
+                                                             ipopt={"mu_strategy": "adaptive"}))
+        mission = fo.solve_mission(system, solver=solver)
+        assert mission.success
+        out = tmp_path_factory.mktemp("kinks")
+        report = fo.write_trajectories(system, mission, out, solver=solver, plot=False)
+        yield system, solver, mission, report, out
 
 
 def test_the_spline_through_the_formations_would_cut_the_safe_distance(flown):
