@@ -235,6 +235,14 @@ def _fake_modules(names, size, log):
 
 
 def test_flight_script_flies_the_plan_with_a_fake_swarm(solved, monkeypatch):
+    # a dynamic plan: only timescale 1 (tests/test_export_fixes.py flies a quasi-static one
+    # at 1.5 and checks the refusal)
+    fly_with_fake_swarm(solved, 1.0, monkeypatch)
+
+
+def fly_with_fake_swarm(solved, scale, monkeypatch):
+    """Run OUTDIR's fly_crazyswarm2.py at ``scale`` against the fake swarm and check what
+    each drone flies against trajectory.csv."""
     plan = json.loads((solved / "crazyswarm" / "uploads.json").read_text())
     names = plan["drones"]
     assert len(plan["parts"]) >= 3          # 9 pieces per drone, memory of 8 (2 x 4)
@@ -243,7 +251,7 @@ def test_flight_script_flies_the_plan_with_a_fake_swarm(solved, monkeypatch):
         monkeypatch.setitem(sys.modules, k, v)
     script = solved / "fly_crazyswarm2.py"
     code = compile(script.read_text(), str(script), "exec")
-    monkeypatch.setattr(sys, "argv", [str(script), "--timescale", "1.5"])
+    monkeypatch.setattr(sys, "argv", [str(script), "--timescale", f"{scale:g}"])
     exec(code, {"__name__": "__main__", "__file__": str(script)})
 
     kinds = [e[0] for e in log]
@@ -261,9 +269,9 @@ def test_flight_script_flies_the_plan_with_a_fake_swarm(solved, monkeypatch):
         np.testing.assert_allclose(go[3], g[["x", "y", "z"]].to_numpy()[0], atol=1e-8)
     tcsv = samples[names[0]]["t"].to_numpy() - samples[names[0]]["t"][0]
     for k, (st, part) in enumerate(zip(starts, plan["parts"])):
-        assert st[5] is False and st[4] == 1.5                  # relative=False, timescale
-        assert st[2] - t0 == pytest.approx(1.5 * part["start_s"], abs=1e-9)
-        end = t0 + 1.5 * (part["start_s"] + part["duration_s"])
+        assert st[5] is False and st[4] == scale                # relative=False, timescale
+        assert st[2] - t0 == pytest.approx(scale * part["start_s"], abs=1e-9)
+        end = t0 + scale * (part["start_s"] + part["duration_s"])
         for name in names:
             # nothing overwrote this part's memory while it flew
             off, n = st[7][name]
@@ -280,7 +288,7 @@ def test_flight_script_flies_the_plan_with_a_fake_swarm(solved, monkeypatch):
             np.testing.assert_allclose(pos[:, :3], g[["x", "y", "z"]].to_numpy()[m], atol=2e-8)
             np.testing.assert_allclose(pos[:, 3], g["yaw"].to_numpy()[m], atol=2e-8)
     land = log[-1]
-    assert land[2] >= t0 + 1.5 * plan["duration_s"]
+    assert land[2] >= t0 + scale * plan["duration_s"]
 
 
 def test_crazyflies_yaml_fragment(solved):

@@ -20,7 +20,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core import InputError, Status
-from ._config import FORMATS, ExportOptions, parse_export, parse_formats, parse_origin_args
+from ._config import (
+    FORMATS,
+    MAX_ORIGIN_M,
+    ExportOptions,
+    bad_ros_names,
+    check_crazyswarm_names,
+    parse_export,
+    parse_formats,
+    parse_origin_args,
+)
+from ._controller import controller_warning, reference_offsets
 from ._px4 import (
     PX4_COLUMNS,
     enu_to_ned_position,
@@ -167,17 +177,27 @@ def export_run(outdir: str | Path, formats, *, options: ExportOptions | None = N
     t0 = time.perf_counter()
     fmts = parse_formats(formats)
     run = read_run(outdir)
+    check_crazyswarm_names(fmts, run.names, run.mission)
     opts = options if options is not None else export_options_for(run, mission)
     names = _file_names(run.names)
     dest = Path(dest) if dest is not None else run.outdir
     files, warnings, details = [], [], {}
     for fmt in fmts:
         if fmt == "ros2bag":
-            from ._ros2bag import export_ros2bag
+            from ._ros2bag import TOPICS_FILE, export_ros2bag, renamed_topics, topic_name
 
             fl, topics = export_ros2bag(run, dest / BAG_DIR, opts.frame_id)
+            renamed = {n: topic_name(n) for n in renamed_topics(run.names)}
             details["ros2bag"] = {"folder": str(run.outdir / BAG_DIR), "topics": topics,
-                                  "n_points": len(run.t_s), "frame_id": opts.frame_id}
+                                  "n_points": len(run.t_s), "frame_id": opts.frame_id,
+                                  "renamed": renamed}
+            if renamed:
+                shown = ", ".join(f"{n} -> {t}" for n, t in list(renamed.items())[:6])
+                warnings.append(f"ros2bag: {len(renamed)} drone name(s) are not ROS 2 names "
+                                f"(letters, digits, underscores, not starting with a digit), "
+                                f"their topics are renamed: {shown}"
+                                + (", ..." if len(renamed) > 6 else "")
+                                + f" (listed in {BAG_DIR}/{TOPICS_FILE})")
         elif fmt == "px4":
             from ._px4 import export_px4
 
@@ -187,15 +207,17 @@ def export_run(outdir: str | Path, formats, *, options: ExportOptions | None = N
             if unknown:
                 raise InputError(f"unknown drone {unknown[0]!r}; drones: {', '.join(run.names)}",
                                  key="--origin")
-            fl, w = export_px4(run, dest / PX4_DIR, org, names)
-            warnings += w
+            note = controller_warning(run, "px4")
+            fl, w = export_px4(run, dest / PX4_DIR, org, names, notes=[note] if note else [])
+            warnings += w + ([note] if note else [])
             details["px4"] = {"folder": str(run.outdir / PX4_DIR),
                               "origins_enu_m": {k: [float(x) for x in v] for k, v in org.items()}}
         else:
             from ._crazyswarm2 import export_crazyswarm
 
-            fl, info, w = export_crazyswarm(run, opts, dest)
-            warnings += w
+            note = controller_warning(run, "crazyswarm")
+            fl, info, w = export_crazyswarm(run, opts, dest, notes=[note] if note else [])
+            warnings += w + ([note] if note else [])
             details["crazyswarm"] = info
         files += [str(f) for f in fl]
     msg = f"exported {', '.join(fmts)}: {len(files)} files"
@@ -222,8 +244,8 @@ def export_outputs(outdir: str | Path) -> list[Path]:
 
 
 __all__ = [
-    "FORMATS", "ExportOptions", "ExportResult", "export_run", "export_outputs",
+    "FORMATS", "MAX_ORIGIN_M", "bad_ros_names", "check_crazyswarm_names", "ExportOptions", "ExportResult", "export_run", "export_outputs",
     "export_options_for", "check_same_team", "parse_export", "parse_formats", "parse_origin_args", "read_run", "Run",
     "PX4_COLUMNS", "enu_to_ned_position", "enu_to_ned_vector", "enu_to_ned_yaw", "wrap_pi",
-    "MAX_PIECES", "Part", "split", "window", "report_lines",
+    "controller_warning", "reference_offsets", "MAX_PIECES", "Part", "split", "window", "report_lines",
 ]

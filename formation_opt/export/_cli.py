@@ -16,6 +16,7 @@ from ..core import OutputSet
 from . import (
     BAG_DIR,
     PX4_DIR,
+    check_crazyswarm_names,
     export_options_for,
     export_run,
     parse_formats,
@@ -42,6 +43,7 @@ def run_export(args: argparse.Namespace) -> int:
     fmts = parse_formats(args.format)
     outdir = Path(args.outdir)
     run = read_run(outdir)                       # refused before anything is locked or written
+    check_crazyswarm_names(fmts, run.names, run.mission)
     opts = export_options_for(run, args.mission)
     origins = parse_origin_args(args.origin, run.names)
     inputs = [(outdir / n, f"the solve output {n}")

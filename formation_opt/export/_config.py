@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,6 +36,51 @@ PX4_KEYS = ("origins",)
 CS_KEYS = ("max_pieces", "ground_z", "takeoff_duration", "goto_duration", "settle",
            "land_height", "land_duration", "uris")
 BAG_KEYS = ("frame_id",)
+# PX4's TrajectorySetpoint carries float32 positions (24-bit significand): below 2^14 m =
+# 16.4 km they are spaced at most 2^-10 m (~1 mm), at 1e9 m 64 m apart. An origin farther
+# than this from the plan's world origin is taken for a unit or frame mistake.
+MAX_ORIGIN_M = 1e4
+# A ROS 2 name token (rcl/rmw name validation): letters, digits and underscores, not starting
+# with a digit. Crazyswarm2's server makes each robot name part of its services and topics
+# (``name + "/takeoff"``, ``name + "/cmd_position"``: crazyflie/src/crazyflie_server.cpp).
+ROS_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def bad_ros_names(names: list[str]) -> list[str]:
+    """The names that are not a valid ROS 2 name token (see :data:`ROS_TOKEN`)."""
+    return [str(n) for n in names if not ROS_TOKEN.fullmatch(str(n))]
+
+
+def check_crazyswarm_names(formats, names: list[str], source: str | None = None) -> None:
+    """Refuse drone names Crazyswarm2 cannot use when ``crazyswarm`` is among ``formats``.
+
+    Raises
+    ------
+    InputError
+        Naming the drones and the rule.
+    """
+    if "crazyswarm" not in formats:
+        return
+    bad = bad_ros_names(names)
+    if bad:
+        shown = ", ".join(repr(b) for b in bad[:6]) + (f", ... ({len(bad)} in all)"
+                                                        if len(bad) > 6 else "")
+        raise InputError(f"drone names {shown} are not valid ROS 2 names, and Crazyswarm2 makes "
+                         "each robot name part of its services and topics (<name>/takeoff, "
+                         "<name>/cmd_position): use letters, digits and underscores, not "
+                         "starting with a digit (e.g. cf_1), in the mission and in "
+                         "crazyflies.yaml", source=source, key="drones")
+
+
+def _check_origin_range(xyz: np.ndarray, where: str, source: str | None = None,
+                        key: str = "--origin") -> None:
+    far = float(np.max(np.abs(xyz)))
+    if far > MAX_ORIGIN_M:
+        ulp = float(np.spacing(np.float32(far)))
+        raise InputError(f"{where}: origin coordinate {far:.6g} m is beyond {MAX_ORIGIN_M:g} m: "
+                         f"PX4's float32 positions are {ulp:.3g} m apart there (about 1 mm "
+                         f"below 16 km); give each vehicle's local origin near the plan, in m",
+                         source=source, key=key)
 
 
 @dataclass(frozen=True)
@@ -82,8 +128,14 @@ def _per_drone(ctx: KeyContext, raw: Any, key: str, names: list[str]) -> Mapping
 
 
 def parse_origin(ctx: KeyContext, value: Any, key: str) -> np.ndarray:
-    """One origin ``[x, y, z]`` in the world (ENU) frame, m."""
-    return ctx.array(value, key, (3,))
+    """One origin ``[x, y, z]`` in the world (ENU) frame, m (each within :data:`MAX_ORIGIN_M`)."""
+    xyz = ctx.array(value, key, (3,))
+    far = float(np.max(np.abs(xyz)))
+    if far > MAX_ORIGIN_M:
+        raise ctx.fail(key, f"origin coordinate {far:.6g} m is beyond {MAX_ORIGIN_M:g} m: PX4's "
+                            f"float32 positions are {float(np.spacing(np.float32(far))):.3g} m "
+                            "apart there; expected each vehicle's local origin in m, near the plan")
+    return xyz
 
 
 def parse_export(raw: Any, source: str, names: list[str]) -> ExportOptions:
@@ -146,7 +198,14 @@ def parse_export(raw: Any, source: str, names: list[str]) -> ExportOptions:
 
 
 def parse_origin_args(items: list[str] | None, names: list[str]) -> dict:
-    """``--origin NAME=X,Y,Z`` (repeatable) as ``{name: array(3)}``."""
+    """``--origin NAME=X,Y,Z`` (repeatable) as ``{name: array(3)}``.
+
+    Raises
+    ------
+    InputError
+        An unknown name, not three finite numbers, a coordinate beyond :data:`MAX_ORIGIN_M`,
+        or the same drone given twice.
+    """
     out = {}
     for item in items or []:
         name, sep, rest = item.partition("=")
@@ -160,5 +219,9 @@ def parse_origin_args(items: list[str] | None, names: list[str]) -> dict:
         if xyz.shape != (3,) or not np.all(np.isfinite(xyz)):
             raise InputError(f"expected three finite numbers X,Y,Z for {name}, got {rest!r}",
                              key="--origin")
+        if name in out:
+            raise InputError(f"{name} given twice ({','.join(f'{v:g}' for v in out[name])} and "
+                             f"{rest}): give each drone's origin once", key="--origin")
+        _check_origin_range(xyz, name)
         out[name] = xyz
     return out

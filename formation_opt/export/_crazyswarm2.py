@@ -45,7 +45,13 @@ def crazyswarm_files(run: Run) -> dict[str, Path]:
 
 
 def check_against_samples(run: Run, polys: dict) -> float:
-    """Largest distance between the files' polynomials and trajectory.csv's positions (m)."""
+    """Largest distance between the files' polynomials and trajectory.csv's positions (m).
+
+    Evaluated on both sides of every piece boundary: Crazyswarm2's ``uav_trajectory`` (and the
+    firmware) evaluate a boundary time in the piece that *ends* there (the first piece with
+    ``t <= end``), scipy in the one that starts there; a sample at a boundary is compared with
+    both, so a jump between two pieces is not hidden.
+    """
     worst = 0.0
     t = run.t_s - run.t_s[0]
     for i, name in enumerate(run.names):
@@ -54,12 +60,31 @@ def check_against_samples(run: Run, polys: dict) -> float:
         if abs(dur - t[-1]) > 1e-6:
             raise InputError(f"lasts {dur:.6f} s but trajectory.csv {t[-1]:.6f} s: files "
                              "of different runs", source=f"crazyswarm/{name}.csv")
-        xyz = p(p.x[0] + t)[:, :3]
-        worst = max(worst, float(np.max(np.linalg.norm(xyz - run.position_m[:, i], axis=1))))
+        worst = max(worst, float(np.max(np.linalg.norm(
+            both_sides(p, t)[..., :3] - run.position_m[:, i][None], axis=-1))))
     if worst > MATCH_TOL_M:
         raise InputError(f"the Crazyswarm files differ from trajectory.csv by up to {worst:.3g} m "
-                         "(files of different runs?): solve again", source=str(run.outdir))
+                         "(evaluated on both sides of the piece boundaries, as the Crazyflie "
+                         "does; files of different runs?): solve again", source=str(run.outdir))
     return worst
+
+
+def both_sides(p, t: np.ndarray, nu: int = 0) -> np.ndarray:
+    """``p`` (a PPoly) at times ``t`` from its start, evaluated in the piece that starts at
+    each time and in the one that ends there (they differ only at boundaries), (2, N, D)."""
+    x = p.x - p.x[0]
+    right = p(p.x[0] + t, nu=nu)
+    k = np.clip(np.searchsorted(x, t, side="left") - 1, 0, len(x) - 2)   # t in (x_k, x_k+1]
+    c = p.c[:, k]                                                          # (K, N, D)
+    u = (t - x[k])[None, :, None]
+    dc = c
+    for _ in range(nu):
+        K = dc.shape[0]
+        dc = dc[:-1] * np.arange(K - 1, 0, -1)[:, None, None]
+    left = np.zeros_like(right)
+    for row in dc:                                                         # Horner, descending
+        left = left * u[0] + row
+    return np.stack([right, left])
 
 
 def _yaml_fragment(run: Run, opts: ExportOptions, initial: dict) -> str:
@@ -112,8 +137,44 @@ def close_start(run: Run, initial: dict, first: dict) -> str | None:
             + "; fly_crazyswarm2.py takes them off straight up from there, all at once")
 
 
-def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None) -> tuple[list[Path], dict, list[str]]:
+def fixed_timescale(run: Run) -> str | None:
+    """Why this plan must be flown at ``timescale`` 1, or None when it may be stretched.
+
+    The firmware's ``startTrajectory(timescale)`` stretches the references in time only. That
+    keeps the path of references that do not depend on the speed (the quasi-static ones: the
+    eq. 8.2 offsets of formations at rest). Dynamic references (``trajectory.dynamic``) invert
+    the controller law for the planned velocities and accelerations, and so do the planned
+    lift-off and set-down: flown slower, the drones leave the planned path (rigid_plate_4 at
+    timescale 2 in the closed-loop simulation: the payload 247 mm off, against 0.5 mm at 1).
+    """
+    tr = run.summary.get("trajectory", {})
+    dyn = tr.get("dynamic")
+    lift = run.summary.get("liftoff") if isinstance(run.summary.get("liftoff"), dict) else {}
+    why = []
+    if isinstance(dyn, dict) and dyn:     # quasi-static runs write an empty section
+        shift = dyn.get("max_reference_shift_m")
+        why.append("its references are dynamic (trajectory.dynamic: true): they invert the "
+                   "controller for the planned speeds and accelerations"
+                   + (f" (up to {shift:.3f} m from the quasi-static references)"
+                      if isinstance(shift, (int, float)) else ""))
+    if lift.get("enabled"):
+        why.append("its planned lift-off and set-down invert the controller for their timing")
+    if not why:
+        return None
+    vmax = tr.get("max_speed_mps")
+    return ("; ".join(why) + ". The firmware's timescale only stretches time, so flown slower "
+            "the drones would leave the planned path. To fly slower, plan slower: lower "
+            "trajectory.max_speed" + (f" (the plan peaks at {vmax:.3g} m/s)"
+                                      if isinstance(vmax, (int, float)) else "")
+            + " or trajectory.max_accel, or move the waypoint times (t:) apart in the mission, "
+            "then solve and export again.")
+
+
+def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None,
+                      notes: list[str] | None = None) -> tuple[list[Path], dict, list[str]]:
     """Write the uploads, the plan, the yaml fragment and the flight script.
+
+    ``notes`` (warnings about the plan, e.g. its controller model) go into uploads.json.
 
     Returns
     -------
@@ -160,7 +221,8 @@ def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None) -
             "max_pieces": opts.max_pieces, "first": first, "initial_position": initial,
             "takeoff_duration_s": opts.takeoff_duration_s, "goto_duration_s": opts.goto_duration_s,
             "settle_s": opts.settle_s, "land_height_m": opts.ground_z_m + opts.land_height_m,
-            "land_duration_s": opts.land_duration_s, "parts": plan_parts}
+            "land_duration_s": opts.land_duration_s, "parts": plan_parts,
+            "fixed_timescale": fixed_timescale(run), "warnings": list(notes or [])}
     if from_floor:
         plan.update(from_floor=True, to_floor=to_floor, floor_z_m=float(lift["ground_z_m"]))
     files.append(atomic_write_json(outdir / "crazyswarm" / "uploads.json", plan))

@@ -17,7 +17,7 @@ TEMPLATE = '''#!/usr/bin/env python3
 1. Merge crazyswarm/crazyflies.yaml into crazyflie/config/crazyflies.yaml (robot names, URIs,
    initial positions) and start the server: `ros2 launch crazyflie launch.py`.
 2. Place each drone at its initial position, cables attached, payload below the formation.
-3. `python3 fly_crazyswarm2.py` (`--timescale 2` flies everything twice as slowly).
+3. `python3 fly_crazyswarm2.py`. {timescale_doc}
 
 {sequence}
 """
@@ -33,10 +33,12 @@ PLAN = {plan}
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timescale", type=float, default=1.0,
-                        help="> 1 flies slower (the path is unchanged), default 1")
+                        help={timescale_help!r})
     args = parser.parse_args(argv)
     if not args.timescale > 0:
         sys.exit("--timescale must be positive")
+    if args.timescale != 1.0 and PLAN.get("fixed_timescale"):
+        sys.exit(f"--timescale {{args.timescale:g}} refused: " + PLAN["fixed_timescale"])
     scale = args.timescale
 
     from crazyflie_py import Crazyswarm
@@ -116,8 +118,20 @@ on time with relative=False (absolute coordinates; part k + 1 is uploaded while 
 into the memory part k - 1 used); {end}"""
 
 
+TIMESCALE_HELP = ("S > 1 stretches the references in time (the firmware's startTrajectory "
+                  "timescale; take-off, goTo and landing are not stretched): the same "
+                  "reference path S times slower. The formations are quasi-static, so the "
+                  "drones fly the same path only approximately (their lag and the payload's "
+                  "swing change with speed). Default 1")
+FIXED_HELP = ("must stay 1 for this plan: its references depend on the planned speed "
+              "(re-plan slower instead)")
+
+
 def render(plan: dict, mission: str, settle_s: float) -> str:
-    """The script's text for ``plan`` (a dict of plain Python values)."""
+    """The script's text for ``plan`` (a dict of plain Python values).
+
+    A plan with ``fixed_timescale`` (the reason, a string) refuses any ``--timescale`` but 1.
+    """
     text = pprint.pformat(plan, width=96, sort_dicts=False)
     if plan.get("from_floor"):
         end = ("the last part ends with the planned set-down on the floor; a 1 s firmware "
@@ -126,4 +140,13 @@ def render(plan: dict, mission: str, settle_s: float) -> str:
         seq = SEQ_FLOOR.format(end=end)
     else:
         seq = SEQ_TAKEOFF.format(settle=settle_s)
-    return TEMPLATE.format(plan=text, mission=mission, sequence=seq)
+    if plan.get("fixed_timescale"):
+        doc = ("`--timescale` must stay 1: this plan's references depend on its planned speed "
+               "(see PLAN['fixed_timescale']).")
+        hlp = FIXED_HELP
+    else:
+        doc = ("`--timescale 2` stretches the trajectory to half speed (the same reference "
+               "path; the flown path only approximately the same).")
+        hlp = TIMESCALE_HELP
+    return TEMPLATE.format(plan=text, mission=mission, sequence=seq, timescale_doc=doc,
+                           timescale_help=hlp)

@@ -10,8 +10,12 @@ origin), and the local axes are taken parallel to the world's (north = world y):
 - ``yaw_NED = pi/2 - yaw_ENU`` wrapped to ``(-pi, pi]``, ``yawspeed_NED = -yawspeed_ENU``.
 
 Columns are named like ``ulog2csv`` names the message's fields (``position[0]`` ...);
-``timestamp`` is microseconds from the first waypoint (set the message's own timestamp to the
-time of publishing, and use this column to schedule).
+``timestamp`` is microseconds from the start of trajectory.csv (its t = 0: the first waypoint,
+or the start of the planned lift-off when the mission has one; set the message's own timestamp
+to the time of publishing, and use this column to schedule). The rows are trajectory.csv's
+samples: every ``1 / rate_hz`` except the last, which is the trajectory's end (manifest.json
+gives that last interval). PX4 carries the positions as float32: a local position beyond
+:data:`~._config.MAX_ORIGIN_M` is refused.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import atomic_write_csv, atomic_write_json
+from ..core import InputError, atomic_write_csv, atomic_write_json
+from ._config import MAX_ORIGIN_M
 from ._run import Run, yaw_rate
 
 PX4_COLUMNS = ["timestamp", "position[0]", "position[1]", "position[2]", "velocity[0]",
@@ -62,8 +67,16 @@ def setpoints(run: Run, i: int, origin) -> np.ndarray:
     return np.column_stack([ts, pos, vel, acc, yaw, rate])
 
 
-def export_px4(run: Run, folder: Path, origins: dict, file_names: dict) -> tuple[list[Path], list[str]]:
+def export_px4(run: Run, folder: Path, origins: dict, file_names: dict,
+               notes: list[str] | None = None) -> tuple[list[Path], list[str]]:
     """Write ``px4/<drone>.csv`` and ``px4/manifest.json``.
+
+    ``notes`` (warnings about the plan, e.g. its controller model) go into the manifest.
+
+    Raises
+    ------
+    InputError
+        A local position farther than :data:`~._config.MAX_ORIGIN_M` from its origin.
 
     Returns
     -------
@@ -84,17 +97,35 @@ def export_px4(run: Run, folder: Path, origins: dict, file_names: dict) -> tuple
         warn.append(f"px4: no local origin given for {who}: the world origin is "
                     "used (set export.px4.origins or --origin NAME=X,Y,Z when each vehicle's "
                     "estimator has its own origin)")
+    tables = {}
     for i, name in enumerate(run.names):
-        table = setpoints(run, i, origins.get(name, np.zeros(3)))
+        tables[name] = setpoints(run, i, origins.get(name, np.zeros(3)))
+        far = float(np.max(np.abs(tables[name][:, 1:4])))
+        if far > MAX_ORIGIN_M:
+            raise InputError(f"{name}'s local NED positions reach {far:.6g} m from its origin, "
+                             f"beyond {MAX_ORIGIN_M:g} m: PX4's float32 positions are "
+                             f"{float(np.spacing(np.float32(far))):.3g} m apart there; give "
+                             "its local origin near the plan", key="--origin")
+    for name, table in tables.items():
         df = pd.DataFrame(table, columns=PX4_COLUMNS)
         df["timestamp"] = df["timestamp"].astype(np.int64)
         files.append(atomic_write_csv(folder / f"{file_names[name]}.csv", df, float_format="%.9g"))
-    dt = float(np.median(np.diff(run.t_s)))
+    dts = np.diff(run.t_s)
+    dt = float(np.median(dts))
+    wt = run.summary.get("trajectory", {}).get("waypoint_times_s") or [0.0]
+    lift = run.summary.get("liftoff") if isinstance(run.summary.get("liftoff"), dict) else {}
+    first_wp = float(wt[0]) + (float(lift.get("mission_offset_s", 0.0))
+                               if lift.get("enabled") else 0.0) - float(run.t_s[0])
     files.append(atomic_write_json(folder / "manifest.json", {
         "message": "px4_msgs/msg/TrajectorySetpoint",
         "frame": "local NED per drone; world frame taken as ENU, local axes parallel to it",
-        "timestamp": "microseconds from the first waypoint",
-        "rate_hz": 1.0 / dt if dt > 0 else None,
+        "timestamp": ("microseconds from the start of trajectory.csv (t = 0: the start of the "
+                      "planned lift-off when there is one, else the first waypoint)"),
+        "first_waypoint_us": int(round(first_wp * 1e6)),
+        "rate_hz": round(1.0 / dt, 6) if dt > 0 else None,
+        "last_interval_s": round(float(dts[-1]), 9),
+        "controller_model": run.summary.get("controller_model"),
+        "warnings": list(notes or []),
         "origins_enu_m": {n: [float(x) for x in origins.get(n, np.zeros(3))] for n in run.names},
         "origin_given": {n: n in origins for n in run.names},
         "files": {n: f"{file_names[n]}.csv" for n in run.names},

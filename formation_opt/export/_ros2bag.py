@@ -8,14 +8,20 @@ Written with the pure-Python ``rosbags`` library, so no ROS installation is need
 
 Each point is one sample of trajectory.csv: ``transforms[i].translation = (x, y, z)``,
 ``rotation`` the yaw quaternion ``(0, 0, sin(yaw/2), cos(yaw/2))`` (x, y, z, w),
-``velocities[i].linear``, ``accelerations[i].linear``, ``time_from_start = t - t[0]``.
+``velocities[i].linear``, ``accelerations[i].linear``, ``velocities[i].angular.z`` and
+``accelerations[i].angular.z`` the yaw rate and yaw acceleration (world z axis: the yaw
+polynomial's derivatives, :func:`~._run.yaw_derivatives`), ``time_from_start = t - t[0]``.
 ``header.stamp`` is zero (by ROS convention: start on receipt) and ``header.frame_id`` the
 world frame's name. The messages are stored at bag time 0 (``ros2 bag play`` replays them at
-its start). The bag is written to a temporary folder and renamed into place.
+its start). The bag is written to a temporary folder and renamed into place, with
+``topics.json`` beside it: each topic's drones and the drones whose names had to be changed to
+make a ROS 2 name (:func:`topic_name`: ``cf-1`` -> ``/cf_1/trajectory``, ``2b`` ->
+``/d_2b/trajectory``).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import tempfile
@@ -23,11 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ._run import Run
+from ._run import Run, yaw_derivatives
 
 MSGTYPE = "trajectory_msgs/msg/MultiDOFJointTrajectory"
 COMBINED_TOPIC = "/formation/trajectory"
 BAG_VERSION = 8
+TOPICS_FILE = "topics.json"     # topic -> drones, and the renamed drones (not part of the bag)
 
 
 def topic_name(name: str) -> str:
@@ -38,6 +45,11 @@ def topic_name(name: str) -> str:
     if not tok or tok[0].isdigit():
         tok = f"d_{tok}"
     return f"/{tok}/trajectory"
+
+
+def renamed_topics(names: list[str]) -> list[str]:
+    """The drones whose topic is not ``/<name>/trajectory`` (the name is no ROS 2 token)."""
+    return [n for n in names if topic_name(n) != f"/{n}/trajectory"]
 
 
 def storage_plugin():
@@ -54,7 +66,7 @@ def _message(ts, run: Run, drones: list[int], frame_id: str):
     Point = T["trajectory_msgs/msg/MultiDOFJointTrajectoryPoint"]
     Duration, Time = T["builtin_interfaces/msg/Duration"], T["builtin_interfaces/msg/Time"]
     Header, Msg = T["std_msgs/msg/Header"], T[MSGTYPE]
-    zero = Vec(x=0.0, y=0.0, z=0.0)
+    rate, yacc, _ = yaw_derivatives(run)
     rel_ns = np.rint((run.t_s - run.t_s[0]) * 1e9).astype(np.int64)
     points = []
     for k in range(len(run.t_s)):
@@ -65,8 +77,10 @@ def _message(ts, run: Run, drones: list[int], frame_id: str):
             tr.append(Transform(translation=Vec(x=float(p[0]), y=float(p[1]), z=float(p[2])),
                                 rotation=Quat(x=0.0, y=0.0, z=float(np.sin(yaw / 2)),
                                               w=float(np.cos(yaw / 2)))))
-            vel.append(Twist(linear=Vec(x=float(v[0]), y=float(v[1]), z=float(v[2])), angular=zero))
-            acc.append(Twist(linear=Vec(x=float(a[0]), y=float(a[1]), z=float(a[2])), angular=zero))
+            vel.append(Twist(linear=Vec(x=float(v[0]), y=float(v[1]), z=float(v[2])),
+                             angular=Vec(x=0.0, y=0.0, z=float(rate[k, i]))))
+            acc.append(Twist(linear=Vec(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                             angular=Vec(x=0.0, y=0.0, z=float(yacc[k, i]))))
         sec, nsec = divmod(int(rel_ns[k]), 1_000_000_000)
         points.append(Point(transforms=tr, velocities=vel, accelerations=acc,
                             time_from_start=Duration(sec=sec, nanosec=nsec)))
@@ -102,6 +116,13 @@ def export_ros2bag(run: Run, bag_dir: Path, frame_id: str = "world") -> tuple[li
                 msg = _message(ts, run, drones, frame_id)
                 writer.write(conn, 0, ts.serialize_cdr(msg, MSGTYPE))
                 topics[topic] = [run.names[i] for i in drones]
+        renamed = renamed_topics(run.names)
+        (tmp / TOPICS_FILE).write_text(json.dumps(
+            {"message": MSGTYPE, "topics": topics, "combined": COMBINED_TOPIC,
+             "renamed": {n: topic_name(n) for n in renamed},
+             "note": ("drone names that are not ROS 2 name tokens (letters, digits, underscores, "
+                      "not starting with a digit) are mapped: other characters to '_', a "
+                      "leading digit gets 'd_'")}, indent=2) + "\n", encoding="utf-8")
         old = None
         if bag_dir.exists():
             old = tmp_root / "old"

@@ -86,6 +86,9 @@ def read_run(outdir: str | Path) -> Run:
     import pandas as pd
 
     outdir = Path(outdir)
+    if outdir.is_file():
+        raise InputError("is a file, not a folder: OUTDIR is the folder `formation-opt solve "
+                         "MISSION -o OUTDIR` wrote", source=str(outdir))
     if not outdir.is_dir():
         raise InputError("no such folder", source=str(outdir))
     summary = read_summary(outdir)
@@ -140,3 +143,37 @@ def yaw_rate(t_s: np.ndarray, yaw_rad: np.ndarray) -> np.ndarray:
     ndarray, shape (N, n)
     """
     return np.gradient(np.unwrap(yaw_rad, axis=0), t_s, axis=0, edge_order=2)
+
+
+def yaw_derivatives(run: Run) -> tuple[np.ndarray, np.ndarray, str]:
+    """Each drone's yaw rate and yaw acceleration at the samples (rad/s, rad/s^2).
+
+    From the derivatives of the yaw polynomial in ``crazyswarm/<drone>.csv`` (what the
+    Crazyflie flies; the yaw there is continuous, not wrapped) when those files exist and last
+    as long as trajectory.csv; otherwise second-order finite differences of the unwrapped
+    sampled yaw (:func:`yaw_rate`, applied twice for the acceleration).
+
+    Returns
+    -------
+    rate, accel : ndarray, shape (N, n)
+    source : str
+        ``"polynomial"`` or ``"finite differences"``.
+    """
+    from ..trajectory import read_crazyswarm
+
+    t = run.t_s - run.t_s[0]
+    listed = [Path(f).name for f in run.summary.get("trajectory", {}).get("files", [])
+              if Path(f).parent.name == "crazyswarm" and str(f).endswith(".csv")]
+    files = [run.outdir / "crazyswarm" / f for f in listed]
+    if len(files) == run.n and all(f.is_file() for f in files):
+        try:
+            polys = [read_crazyswarm(f) for f in files]
+        except InputError:
+            polys = []
+        if polys and all(abs(float(p.x[-1] - p.x[0]) - t[-1]) <= 1e-6 for p in polys):
+            rate = np.stack([p(p.x[0] + t, nu=1)[:, 3] for p in polys], axis=1)
+            acc = np.stack([p(p.x[0] + t, nu=2)[:, 3] for p in polys], axis=1)
+            return rate, acc, "polynomial"
+    rate = yaw_rate(run.t_s, run.yaw_rad)
+    acc = np.gradient(rate, run.t_s, axis=0, edge_order=2)
+    return rate, acc, "finite differences"

@@ -429,7 +429,9 @@ def apply_dynamic(system: System, solver: FormationSolver, fits: list, opts,
         qd = np.concatenate([qd, np.zeros((n_tail, n, 3))])
         qdd = np.concatenate([qdd, np.zeros((n_tail, n, 3))])
     E = reference_errors(system, t, qd, qdd, fc, settings.feedforward)
-    settle = None
+    smooth = settings.smoothing_s > 0 and system.controller.model != "integral" and \
+        settings.feedforward != "velocity_acceleration"
+    k_end = 0
     if n_tail:
         Es = _static_E(system, fc[-1:])[0]
         dev = np.abs(E[N:] - Es[None]).max(axis=(1, 2))
@@ -438,23 +440,50 @@ def apply_dynamic(system: System, solver: FormationSolver, fits: list, opts,
         if bad.size and dev[0] > 0:
             k_end = min(n_tail, int(bad[-1]) + 2)
             k_end = min(n_tail, max(k_end, math.ceil(0.2 / step)))
+            E[N + k_end - 1] = Es          # at rest on the eq. 8.2 reference
+    if not _steps_allowed(system, settings, shape):
+        # one reference through every waypoint: smoothed and fitted across them, so the
+        # pieces on both sides of a waypoint take the same value and derivatives (C3)
+        settle = _joined(system, fits, yaws, shape, settings, t, seg, tau, q, E, N, k_end,
+                         step, smooth, fit_fn, opts, min_pieces)
+    else:
+        settle = None
+        if k_end:
             tt = np.concatenate([[0.0], step * np.arange(1, k_end + 1)])
-            Et = np.concatenate([E[N - 1:N], E[N:N + k_end]])
-            Et[-1] = Es                  # at rest on the eq. 8.2 reference
-            settle = settle_pieces(tt, q[-1] + Et, fits[-1], yaws[-1], shape, system.n,
-                                   _lsq_spline)
-        t, q, fc, E = t[:N], q[:N], fc[:N], E[:N]
+            settle = settle_pieces(tt, q[N - 1] + E[N - 1:N + k_end], fits[-1], yaws[-1],
+                                   shape, system.n, _lsq_spline)
+        _per_segment(system, fits, yaws, shape, settings, seg, tau, q[:N], E[:N], smooth,
+                     fit_fn, opts, min_pieces)
+    for f, d in zip(fits, dyn):
+        f.dynamic = d
+    E, fc = E[:N], fc[:N]
+    fits[-1].settle = settle
+    ff = "integral" if system.controller.model == "integral" else settings.feedforward
+    return {"feedforward": ff, "solves": sum(d.solves for d in dyn),
+            "iterations_max": max(d.iterations for d in dyn),
+            "converged_change_m": max(d.change_m for d in dyn),
+            "accel_mismatch_mps2": max(d.accel_mismatch_mps2 for d in dyn),
+            "failed": sum(len(d.failed_s) for d in dyn), "grid_step_s": step,
+            "settle_s": 0.0 if settle is None else float(settle.x[-1]),
+            "max_force_residual_n": worst_f, "max_moment_residual_nm": worst_m,
+            "max_reference_shift_m": float(np.abs(E - _static_E(system, fc)).max()),
+            "inertia_kgm2": None if settings.inertia_kgm2 is None else settings.inertia_kgm2.tolist()}
+
+
+def _per_segment(system, fits, yaws, shape, settings, seg, tau, q, E, smooth, fit_fn, opts,
+                 min_pieces) -> None:
+    """Each segment's reference smoothed and fitted on its own (where a drone's acceleration
+    may step at a waypoint, :func:`_steps_allowed`): the waypoints' positions exactly."""
     ref = q + E
-    sigma = settings.smoothing_s
-    for k, (f, d) in enumerate(zip(fits, dyn)):
+    for k, f in enumerate(fits):
         m = seg == k
         tk = tau[m]
-        if sigma > 0 and system.controller.model != "integral" and \
-                settings.feedforward != "velocity_acceleration":
+        if smooth:
             from scipy.ndimage import gaussian_filter1d  # lazy: 50 ms of import for one path
 
             h = f.T * (tk[1] - tk[0])
-            ref[m] = q[m] + gaussian_filter1d(E[m], sigma / h, axis=0, mode="nearest")
+            ref[m] = q[m] + gaussian_filter1d(E[m], settings.smoothing_s / h, axis=0,
+                                              mode="nearest")
         spl = _lsq_spline(tk, ref[m], f.T)
         old = f
 
@@ -467,18 +496,67 @@ def apply_dynamic(system: System, solver: FormationSolver, fits: list, opts,
         new = fit_fn(system, f.path, yaws[k], f.t_start, f.T0, opts, min_pieces=min_pieces,
                      derivs=derivs)
         f.poly, f.fit_error = new.poly, new.fit_error
-        f.dynamic = d
-    fits[-1].settle = settle
-    ff = "integral" if system.controller.model == "integral" else settings.feedforward
-    return {"feedforward": ff, "solves": sum(d.solves for d in dyn),
-            "iterations_max": max(d.iterations for d in dyn),
-            "converged_change_m": max(d.change_m for d in dyn),
-            "accel_mismatch_mps2": max(d.accel_mismatch_mps2 for d in dyn),
-            "failed": sum(len(d.failed_s) for d in dyn), "grid_step_s": step,
-            "settle_s": 0.0 if settle is None else float(settle.x[-1]),
-            "max_force_residual_n": worst_f, "max_moment_residual_nm": worst_m,
-            "max_reference_shift_m": float(np.abs(E - _static_E(system, fc)).max()),
-            "inertia_kgm2": None if settings.inertia_kgm2 is None else settings.inertia_kgm2.tolist()}
+
+
+def _joined(system, fits, yaws, shape, settings, t, seg, tau, q, E, N, k_end, step, smooth,
+            fit_fn, opts, min_pieces):
+    """The references of every segment and the settling tail as one series in mission time:
+    the grid's duplicate waypoint samples dropped (the drones' motion is smooth there), the
+    offsets smoothed along the whole series, one least-squares quintic spline with a knot at
+    every waypoint (C4 there). Each segment's pieces take its values and derivatives; at the
+    waypoints the positions are the smoothed samples, the same on both sides. Returns the
+    settling pieces (or None)."""
+    first = np.concatenate([[True], seg[1:] != seg[:-1]])
+    keep = np.flatnonzero(~first | (np.arange(len(seg)) == 0))
+    idx = np.concatenate([keep, np.arange(N, N + k_end)])
+    tg, Eg = t[idx], E[idx].copy()
+    qg = np.concatenate([q[keep], np.repeat(q[N - 1:N], k_end, axis=0)])
+    if smooth:
+        from scipy.ndimage import gaussian_filter1d  # lazy: 50 ms of import for one path
+
+        Eg = gaussian_filter1d(Eg, settings.smoothing_s / step, axis=0, mode="nearest")
+    ref = qg + Eg
+    bounds = [f.t_start for f in fits] + [fits[-1].t_start + fits[-1].T]
+    knots = [np.linspace(a, b, max(1, round((b - a) / KNOT_S)) + 1)[:-1]
+             for a, b in zip(bounds[:-1], bounds[1:])]
+    if k_end:
+        knots.append(np.linspace(bounds[-1], tg[-1], max(1, round((tg[-1] - bounds[-1]) / KNOT_S))
+                                 + 1)[:-1])
+    inner = np.concatenate(knots)[1:]
+    kk = 5
+    if len(tg) < 2 * (len(inner) + kk + 1):
+        spl = make_interp_spline(tg, ref, k=min(kk, len(tg) - 1))
+    else:
+        spl = make_lsq_spline(tg, ref, np.concatenate([[tg[0]] * (kk + 1), inner,
+                                                       [tg[-1]] * (kk + 1)]), k=kk)
+    at = {round(b, 9): ref[int(np.argmin(np.abs(tg - b)))] for b in bounds}   # waypoints
+
+    def value(tm, j):
+        v = spl(tm, j)
+        if j == 0:
+            for b, r in at.items():
+                v[np.abs(tm - b) <= 1e-9] = r
+        return v
+
+    for k, f in enumerate(fits):
+        old = f
+
+        def derivs(tt, old=old):
+            yaw = compose_law(old.ref_spl, law_derivatives(shape, tt))[..., 3:]
+            tm = np.where(tt <= 0.0, old.t_start, np.where(tt >= 1.0, old.t_start + old.T,
+                                                           old.t_start + old.T * tt))
+            pos = np.stack([value(tm, j) * old.T ** j for j in range(4)])
+            return np.concatenate([pos, yaw], axis=-1)
+
+        new = fit_fn(system, f.path, yaws[k], f.t_start, f.T0, opts, min_pieces=min_pieces,
+                     derivs=derivs)
+        f.poly, f.fit_error = new.poly, new.fit_error
+    if not k_end:
+        return None
+    tt = np.concatenate([[0.0], step * np.arange(1, k_end + 1)])
+    t_last = bounds[-1]
+    return settle_pieces(tt, ref[len(keep) - 1:], fits[-1], yaws[-1], shape, system.n,
+                         lambda _t, _y, _T: (lambda x, j=0: value(t_last + x, j)))
 
 
 def _lsq_spline(tau: np.ndarray, y: np.ndarray, T: float):
