@@ -42,7 +42,8 @@ class Part:
     piece_offset : int
         Index of the first piece in the trajectory memory.
     start_s, duration_s : float
-        Start (from the first waypoint) and length of the window.
+        Start (from the start of the trajectory, t = 0 of trajectory.csv) and length of the
+        window.
     polys : dict of str -> scipy.interpolate.PPoly
         Each drone's pieces in this window (time from the window's start, world coordinates).
     """

@@ -20,6 +20,12 @@ of :mod:`._build` is followed, once the segment durations are final, by:
    :data:`MAX_STEP_S` and at most the smallest delay) go through
    :func:`~._references.reference_errors` (the controller law inverted, with the delayed
    neighbour terms), and each segment's reference is refitted with the same degree-7 pieces.
+   Where the drones' motion is smooth through the waypoints (:func:`_steps_allowed` false:
+   the default ``min_pop`` law, or no feed-forward) the references of all segments and the
+   settling tail are smoothed and fitted as one series in mission time (:func:`_joined`), so
+   the pieces are C3 across the waypoints; fitted per segment, their acceleration had stepped
+   by up to 1 m/s^2 at every waypoint (and the positions by 55 um, the offsets being
+   smoothed up to each segment's ends). Otherwise each segment is fitted on its own.
 """
 
 from __future__ import annotations
