@@ -246,14 +246,16 @@ def _simulate(system, out: OutputSet, traj_report, plot: bool) -> dict:
 
 def _export_request(args: argparse.Namespace, system):
     """``--export`` formats and the mission's ``export:`` options, or None (validated early)."""
-    from .export import parse_export, parse_formats
+    from .export import check_crazyswarm_names, parse_export, parse_formats
 
     opts = parse_export(system.extra.get("export"), system.source, system.names)
     if not getattr(args, "export", None):
         return None
     if args.no_trajectory:
         raise InputError("--export needs the trajectory (drop --no-trajectory)", key="--export")
-    return parse_formats(args.export, "--export"), opts
+    fmts = parse_formats(args.export, "--export")
+    check_crazyswarm_names(fmts, system.names, system.source)   # (before solving)
+    return fmts, opts
 
 
 def _liftoff_request(args: argparse.Namespace, system):

@@ -226,7 +226,7 @@ def test_crazyswarm_export_refuses_invalid_ros_names(odd, capsys):
     assert cli.main(["solve", str(mission), "-o", str(root / "o2"), "--quiet", "--no-plot",
                      "--export", "crazyswarm"]) == 2
     assert "'cf-1', '2b'" in capsys.readouterr().err
-    assert not (root / "o2" / "fly_crazyswarm2.py").exists()
+    assert not (root / "o2").exists()          # refused before solving: nothing written
 
 
 def test_ros2bag_says_which_topics_are_renamed(odd):
