@@ -52,6 +52,15 @@ class LocalBackend:
         """Processes the tasks are shared between (sizes the tasks of a grid study)."""
         return self.workers
 
+    def close(self) -> None:
+        """Nothing to release (the pool lives inside :meth:`run`)."""
+
+    def __enter__(self) -> LocalBackend:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def run(self, fn: Callable, tasks: list[tuple]) -> Iterator[tuple[int, object]]:
         """Yield ``(task index, result)`` as tasks finish (in this process for one worker)."""
         if self.workers == 1 or len(tasks) <= 1:
@@ -80,15 +89,26 @@ class DaskBackend:
         Scheduler address, ``tcp://HOST:8786``.
     scheduler_file : str, optional
         A scheduler file written by ``dask scheduler --scheduler-file`` (shared file system).
+        It must exist and hold the scheduler's address (Dask itself would wait for the file to
+        appear, for ever): refused at once otherwise.
     client : distributed.Client, optional
-        An existing client (tests pass one connected to a ``LocalCluster``).
+        An existing client (tests pass one connected to a ``LocalCluster``); the caller closes it.
+
+    Notes
+    -----
+    A client this backend connects itself stays open across :meth:`run` calls (a study calls
+    :meth:`describe` after its tasks) and is closed by :meth:`close`, or on leaving a
+    ``with DaskBackend(...) as backend:`` block.
     """
 
     name = "dask"
 
     def __init__(self, scheduler: str | None = None, scheduler_file: str | None = None,
                  client=None, timeout_s: float = 30.0):
+        self._owns = False
         if client is None:
+            if scheduler_file is not None:
+                check_scheduler_file(scheduler_file)
             try:
                 from distributed import Client
             except ImportError:  # pragma: no cover - a declared dependency
@@ -102,18 +122,24 @@ class DaskBackend:
                 raise InputError(f"cannot reach the Dask scheduler at {where}: {exc}",
                                  key="--scheduler-file" if scheduler_file else "--scheduler") from None
             self._owns = True
-        else:
-            self._owns = False
         self.client = client
+        self._info = {"backend": self.name, "scheduler": None, "workers": 0}
+        self.describe()
+
+    def _live(self) -> bool:
+        return getattr(self.client, "status", "closed") == "running"
 
     def describe(self) -> dict:
-        info = self.client.scheduler_info()
-        return {"backend": self.name, "scheduler": info.get("address"),
-                "workers": len(info.get("workers", {}))}
+        """Scheduler address and workers (the last known ones once the client is closed)."""
+        if self._live():
+            info = self.client.scheduler_info()
+            self._info = {"backend": self.name, "scheduler": info.get("address"),
+                          "workers": len(info.get("workers", {}))}
+        return dict(self._info)
 
     def n_workers(self) -> int:
         """Workers connected now (at least 1; workers that join later still get tasks)."""
-        return max(1, len(self.client.scheduler_info().get("workers", {})))
+        return max(1, self.describe()["workers"])
 
     def run(self, fn: Callable, tasks: list[tuple]) -> Iterator[tuple[int, object]]:
         from distributed import as_completed
@@ -126,5 +152,49 @@ class DaskBackend:
         finally:
             for f in futures:
                 f.cancel()
-            if self._owns:
-                self.client.close()
+
+    def close(self) -> None:
+        """Close the client this backend connected (a client passed in is the caller's)."""
+        if self._owns and self._live():
+            self.describe()                 # (kept for describe() after closing)
+            self.client.close()
+
+    def __enter__(self) -> DaskBackend:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def check_scheduler_file(path: str) -> dict:
+    """The content of a Dask scheduler file, refused at once when unusable.
+
+    ``distributed.Client(scheduler_file=...)`` waits (without a limit) for a missing file to
+    appear and fails with a traceback on a broken one: a missing, unreadable or non-JSON file,
+    or one without an ``address``, is an ``InputError`` naming ``--scheduler-file``.
+    """
+    import json
+    import os
+
+    key = "--scheduler-file"
+    if not os.path.exists(path):
+        raise InputError("no such scheduler file (start the scheduler with "
+                         "`dask scheduler --scheduler-file FILE`, or give --scheduler ADDRESS)",
+                         source=str(path), key=key)
+    if os.path.isdir(path):
+        raise InputError("expected a scheduler file, got a folder", source=str(path), key=key)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            content = json.load(fh)
+    except OSError as exc:
+        raise InputError(f"cannot read the scheduler file ({exc.strerror or exc})",
+                         source=str(path), key=key) from None
+    except ValueError as exc:          # (JSONDecodeError and UnicodeDecodeError)
+        raise InputError(f"expected a Dask scheduler file (JSON), but it is not valid JSON "
+                         f"({exc})", source=str(path), key=key) from None
+    address = content.get("address") if isinstance(content, dict) else None
+    if not isinstance(address, str) or not address:
+        raise InputError("expected a Dask scheduler file with an 'address' "
+                         "(as written by `dask scheduler --scheduler-file`)",
+                         source=str(path), key=key)
+    return content

@@ -20,31 +20,50 @@ STUDY_FILES = ("results.parquet", "summary.json", "study.png", "study.json")
 
 
 def run_sweep(args: argparse.Namespace) -> int:
-    """Run or resume a study. Exit 0 when every task ran, 2 on bad input."""
-    from ._backend import DaskBackend, LocalBackend
+    """Run or resume a study. Exit 0 when every task ran, 2 on bad input.
+
+    Every argument is checked before anything is created: a bad ``--workers``, a missing
+    scheduler file, a bad study file or an unreachable scheduler leave no OUTDIR behind.
+    """
+    from ._backend import DaskBackend, LocalBackend, check_scheduler_file
     from ._run import run_study
     from ._spec import load_study
 
     if args.scheduler and args.scheduler_file:
         raise InputError("give --scheduler or --scheduler-file, not both", key="--scheduler")
+    dask = bool(args.scheduler or args.scheduler_file)
+    if dask:
+        if args.scheduler_file:
+            check_scheduler_file(args.scheduler_file)
+        if args.workers is not None:
+            raise InputError("--workers is for local processes; a Dask cluster has its own "
+                             "workers", key="--workers")
+        local = None
+    else:
+        local = LocalBackend(args.workers)           # (checks the count)
     spec = load_study(args.study)
-    outdir = check_writable_dir(args.outdir, "-o/--outdir")
-    if args.scheduler or args.scheduler_file:
+    out = Path(args.outdir)
+    if out.exists() and not out.is_dir():
+        raise InputError("expected a folder, but a file of that name exists", source=str(out),
+                         key="-o/--outdir")
+    check_distinct_outputs([(out / f, "-o/--outdir") for f in STUDY_FILES],  # (creates nothing)
+                           inputs=[(args.study, "the study file"),
+                                   (spec.mission_source, "the mission file")])
+    if dask:     # (connecting is the last check: an unreachable scheduler is refused here)
         backend = DaskBackend(scheduler=args.scheduler, scheduler_file=args.scheduler_file)
     else:
-        backend = LocalBackend(args.workers)           # (checks the count)
+        backend = local
         backend.workers, lowered = cap_workers(backend.workers, "--workers")
         if lowered and not args.quiet:
             print(f"sweep: {lowered}", file=sys.stderr)
-    if not args.quiet:
-        print(f"{spec.kind} study of {spec.mission_source}: {spec.n_cases} cases x "
-              f"{len(spec.waypoints)} waypoint(s) on {backend.describe()}", file=sys.stderr)
-    check_distinct_outputs([(outdir / f, "-o/--outdir") for f in STUDY_FILES],
-                           inputs=[(args.study, "the study file"),
-                                   (spec.mission_source, "the mission file")])
-    with folder_lock(outdir, "-o/--outdir", "sweep"):  # one study run per folder at a time
-        res = run_study(spec, outdir, backend, fresh=args.fresh, progress=not args.quiet,
-                        plot=not args.no_plot)
+    with backend:        # (closes a client it connected, after the study has described it)
+        if not args.quiet:
+            print(f"{spec.kind} study of {spec.mission_source}: {spec.n_cases} cases x "
+                  f"{len(spec.waypoints)} waypoint(s) on {backend.describe()}", file=sys.stderr)
+        outdir = check_writable_dir(out, "-o/--outdir")
+        with folder_lock(outdir, "-o/--outdir", "sweep"):  # one study run per folder at a time
+            res = run_study(spec, outdir, backend, fresh=args.fresh, progress=not args.quiet,
+                            plot=not args.no_plot)
     if not args.quiet:
         print(res.message)
         print(f"results: {outdir / 'results.parquet'}  summary: {outdir / 'summary.json'}")

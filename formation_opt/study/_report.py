@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import Status, atomic_savefig, atomic_write
+from ..core import Status
 from ._spec import GRID_KEYS, StudySpec
 
 PERCENTILES = (50, 95, 99)
@@ -22,15 +22,28 @@ def _stats(x) -> dict:
     return out
 
 
-def consolidate(spec: StudySpec, outdir: Path, parts: list[Path], *, plot: bool = True):
-    """Join the parts (in task order) into ``results.parquet``; summary and figure."""
+def consolidate(spec: StudySpec, parts: list[Path], *, plot: bool = True):
+    """Join the parts (in task order) into the final table; summary and figure, in memory.
+
+    Returns
+    -------
+    blobs : list of (str, bytes)
+        ``results.parquet`` and (``plot``) ``study.png``, to be written with ``summary.json`` as
+        one set (:func:`formation_opt.core.atomic_write_set`): a failure before the write leaves
+        the folder's previous set as it was, never half of a new one.
+    summary : dict
+    n_rows, n_failed : int
+    """
+    import io
+
     import pandas as pd
 
     frame = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
     if spec.kind == "grid":
         frame = _grid_order(spec, frame)
-    files = [atomic_write(outdir / "results.parquet",
-                          lambda tmp: frame.to_parquet(tmp, index=False))]
+    buf = io.BytesIO()
+    frame.to_parquet(buf, index=False)
+    blobs = [("results.parquet", buf.getvalue())]
     ok_col = "holdable" if spec.kind == "failure" else "success"
     n_failed = int((~frame[ok_col].astype(bool)).sum())
     summary = {"success": True, "status": Status.OPTIMAL.value, "kind": spec.kind,
@@ -40,8 +53,10 @@ def consolidate(spec: StudySpec, outdir: Path, parts: list[Path], *, plot: bool 
     summary.update(_KIND[spec.kind](spec, frame))
     if plot:
         fig = _FIG[spec.kind](spec, frame)
-        files.append(atomic_savefig(outdir / "study.png", fig))
-    return files, summary, int(len(frame)), n_failed
+        buf = io.BytesIO()   # (dpi and PNG compression as core.atomic_savefig)
+        fig.savefig(buf, format="png", dpi=120, pil_kwargs={"compress_level": 3})
+        blobs.append(("study.png", buf.getvalue()))
+    return blobs, summary, int(len(frame)), n_failed
 
 
 GRID_COLUMNS = ("case_id", *GRID_KEYS, "waypoint", "success", "status", "cost_w", "lower_bound_w",

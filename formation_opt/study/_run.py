@@ -19,7 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import InputError, Progress, Status, atomic_write, atomic_write_json
+from ..core import (
+    InputError,
+    Progress,
+    Status,
+    atomic_write,
+    atomic_write_json,
+    atomic_write_set,
+    json_clean,
+)
 from ..model import check_statically_determinate, system_from_dict
 from . import _evaluate
 from ._cases import case_id, failure_mission, grid_mission
@@ -28,6 +36,7 @@ from ._spec import StudySpec
 GRID_TASKS_PER_WORKER = 16    # grid tasks per worker: a balanced tail, little per-task overhead
 GRID_MAX_CASES_PER_TASK = 64  # ... and at most this many cases lost by an interrupted task
 MC_CASES_PER_TASK = 500
+FINAL_FILES = ("results.parquet", "summary.json", "study.png")  # written as one set
 
 
 @dataclass(frozen=True)
@@ -178,8 +187,11 @@ def prepare_folder(spec: StudySpec, outdir: Path, fresh: bool) -> Path:
         if old.get("fingerprint") != fp:
             raise InputError("this folder holds another study's results; use a new folder or "
                              "--fresh to discard them", source=str(outdir), key="-o/--outdir")
-    if fresh and parts.exists():
-        shutil.rmtree(parts)
+    if fresh:   # the earlier study's parts and outputs: none of them describes this one
+        if parts.exists():
+            shutil.rmtree(parts)
+        for name in FINAL_FILES:
+            (outdir / name).unlink(missing_ok=True)
     parts.mkdir(parents=True, exist_ok=True)
     atomic_write_json(meta, {"fingerprint": fp, "kind": spec.kind, "study": spec.source,
                              "mission": spec.mission_source, "n_cases": spec.n_cases})
@@ -219,14 +231,18 @@ def run_study(spec: StudySpec, outdir: str | Path, backend, *, fresh: bool = Fal
         bar.close()
     part_files = (sorted(parts.glob("*.parquet")) if spec.kind == "grid"
                   else [parts / f"{k}.parquet" for k in keys])
-    files, summary, n_rows, n_failed = consolidate(spec, outdir, part_files, plot=plot)
+    blobs, summary, n_rows, n_failed = consolidate(spec, part_files, plot=plot)
     elapsed = time.perf_counter() - t0
-    summary.update(elapsed_s=elapsed, backend=backend.describe(), n_tasks=tasks_all,
-                   n_tasks_resumed=resumed)
-    files.append(atomic_write_json(outdir / "summary.json", summary))
+    described = backend.describe()
+    summary.update(elapsed_s=elapsed, backend=described, n_tasks=tasks_all,
+                   n_tasks_resumed=resumed, files=[name for name, _ in blobs] + ["summary.json"])
+    # every output is ready: written as one set (all of them or, on a failure, none)
+    text = json.dumps(json_clean(summary), indent=2) + "\n"
+    files = atomic_write_set([(outdir / name, data, "-o/--outdir") for name, data in blobs]
+                             + [(outdir / "summary.json", text, "-o/--outdir")])
     msg = (f"{spec.kind} study: {n_rows} rows from {tasks_all} tasks ({resumed} resumed), "
            f"{n_failed} rows not successful, in {elapsed:.1f} s")
     return StudyResult(success=True, status=Status.OPTIMAL, message=msg, kind=spec.kind,
                        n_tasks=tasks_all, n_tasks_resumed=resumed, n_rows=n_rows,
-                       n_failed_cases=n_failed, elapsed_s=elapsed, backend=backend.describe(),
+                       n_failed_cases=n_failed, elapsed_s=elapsed, backend=described,
                        files=files, summary=summary)
