@@ -147,9 +147,14 @@ def test_rotation_convention_by_hand():
 
 
 def test_numbers_yaml_reads_as_text_and_duplicate_keys(tmp_path):
-    def mod(d):
-        d["payload"]["mass"] = "41e-2"  # YAML 1.1 reads 41e-2 (no dot) as a string
-    assert load(mod).payload.mass_kg == pytest.approx(0.41)
+    # YAML 1.1 reads a plain 41e-2 (no dot) as a string: read_yaml reads the number
+    f = tmp_path / "exp.yaml"
+    text = (DATA / "point_mass_ch8.yaml").read_text().replace("mass: 0.41", "mass: 41e-2")
+    assert "  mass: 41e-2\n" in text and yaml.safe_load(text)["payload"]["mass"] == "41e-2"
+    f.write_text(text)
+    assert fo.load_system(f).payload.mass_kg == pytest.approx(0.41)
+    with pytest.raises(InputError, match="without quotes"):   # a quoted number is text
+        load(lambda d: d["payload"].__setitem__("mass", "41e-2"))
     with pytest.raises(InputError, match="finite"):
         load(lambda d: d["drones"][0].__setitem__("mass", 10 ** 400))
     f = tmp_path / "dup.yaml"

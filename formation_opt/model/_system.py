@@ -325,7 +325,8 @@ class KeyContext:
                bounds: str | None = None) -> float:
         """A finite number; ``bounds`` names its physical range in :data:`RANGES`."""
         if isinstance(value, str):
-            value = _numeric_text(value)
+            raise self.fail(key, f"expected a number, got the text {short_repr(value)}"
+                                 + _QUOTED_HINT * _is_numeric_text(value))
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(key, f"expected a number, got {short_repr(value)}")
         try:
@@ -353,6 +354,10 @@ class KeyContext:
 
     def array(self, value: Any, key: str, shape: tuple[int, ...] | None = None,
               bounds: str | None = None) -> np.ndarray:
+        text = _first_text(value)
+        if text is not None:   # (numpy would convert '1e0' silently)
+            raise self.fail(key, f"expected finite numbers{_shape_txt(shape)}, got the text "
+                                 f"{short_repr(text)}" + _QUOTED_HINT * _is_numeric_text(text))
         try:
             a = np.array(value, dtype=float)
         except (TypeError, ValueError, OverflowError):
@@ -390,12 +395,27 @@ class KeyContext:
         return m
 
 
-def _numeric_text(text: str):
-    """YAML 1.1 reads ``41e-2`` (no dot) as text: accept such a string when it is a number."""
+_QUOTED_HINT = " (a quoted number is text in YAML: write it without quotes)"
+
+
+def _is_numeric_text(text: str) -> bool:
     try:
-        return float(text)
+        float(text)
     except ValueError:
-        return text
+        return False
+    return True
+
+
+def _first_text(value: Any, depth: int = 0) -> str | None:
+    """The first string inside nested lists (None when there is none)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (list, tuple)) and depth < 8:
+        for v in value:
+            t = _first_text(v, depth + 1)
+            if t is not None:
+                return t
+    return None
 
 
 def short_repr(value: Any) -> str:
@@ -713,6 +733,13 @@ def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bo
 
 
 _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+# YAML 1.1 (PyYAML) reads a plain 1e9, 5e-3 or 1.5e3 (no dot, or no exponent sign) as text;
+# YAML 1.2 and every other reader read a number: so does every file read by read_yaml (the
+# mission/system loader and the study loader alike). A quoted '1e9' stays text (and is refused
+# where a number is expected: see KeyContext.number).
+EXPONENT_NUMBER = re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$")
+_UniqueKeyLoader.add_implicit_resolver("tag:yaml.org,2002:float", EXPONENT_NUMBER,
+                                       list("-+0123456789."))
 
 
 MAX_YAML_VALUES = 1_000_000  # values after expanding aliases (a system file has a few hundred)

@@ -6,13 +6,14 @@ each flown to rest (forward statics), by total hover power ``sum xi ||mu_i||^1.5
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..core import InputError, Status
-from ..model import System, forward_statics, read_yaml
+from ..model import KeyContext, System, forward_statics, read_yaml, short_repr
 
 # Table 8.1 of the thesis: q_d2 - q_d1 and q_d3 - q_d1 of the four hovering experiments.
 TABLE_8_1 = {
@@ -166,27 +167,45 @@ def read_references(path: str | Path, system: System, waypoint: int) -> np.ndarr
     if path.suffix.lower() == ".csv":
         import pandas as pd
 
-        try:
-            df = pd.read_csv(path)
+        try:   # (blank lines kept, then dropped: row k of the frame is line k + 2 of the file)
+            df = pd.read_csv(path, skip_blank_lines=False)
         except (ValueError, OSError) as exc:
             raise InputError(f"cannot read CSV ({exc})", source=str(path)) from None
         need = {"drone", "x_ref", "y_ref", "z_ref"}
         if not need <= set(df.columns):
             raise InputError(f"expected columns {sorted(need)}, got {list(df.columns)}",
                              source=str(path))
+        df = df.dropna(how="all")
         if "waypoint" in df.columns:
             df = df[df["waypoint"] == waypoint]
-        rows = {str(r.drone): [r.x_ref, r.y_ref, r.z_ref] for r in df.itertuples()}
+        rows = {}
+        for k, r in zip(df.index, df.itertuples()):
+            rows[str(r.drone)] = [r.x_ref, r.y_ref, r.z_ref]
+            for col, v in zip(("x_ref", "y_ref", "z_ref"), rows[str(r.drone)]):
+                try:
+                    ok = not isinstance(v, bool) and math.isfinite(float(v))
+                except (TypeError, ValueError):
+                    ok = False
+                if not ok:
+                    raise InputError(f"expected a finite number in column {col} (drone "
+                                     f"{r.drone}), got {short_repr(v)}", source=str(path),
+                                     key=f"line {k + 2}")
     else:
         data = read_yaml(path)
         refs = data.get("references") if isinstance(data, dict) else None
         if isinstance(refs, list):
             rows = dict(zip(system.names, refs))
+            keys = {nm: f"references[{k}]" for k, nm in enumerate(system.names)}
         elif isinstance(refs, dict):
             rows = {str(k): v for k, v in refs.items()}
+            keys = {nm: f"references.{nm}" for nm in rows}
         else:
             raise InputError("expected a mapping 'references: {drone: [x, y, z]}'", source=str(path),
                              key="references")
+        ctx = KeyContext(str(path))
+        for nm in system.names:
+            if nm in rows:
+                ctx.array(rows[nm], keys[nm], (3,))   # (names the drone's key)
     missing = [nm for nm in system.names if nm not in rows]
     if missing:
         raise InputError(f"no reference for drone(s) {', '.join(missing)}", source=str(path))

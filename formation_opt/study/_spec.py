@@ -108,6 +108,8 @@ def _number_list(ctx: KeyContext, raw: Any, key: str, *, integer: bool = False,
         raise ctx.fail(key, f"expected at most {MAX_GRID_VALUES} values, got {len(raw)}")
     out = []
     for k, v in enumerate(raw):
+        if isinstance(v, str):       # (a quoted '1e9': refused as the mission loader does)
+            ctx.number(v, f"{key}[{k}]")
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
             raise ctx.fail(f"{key}[{k}]", f"expected {'an integer' if integer else 'a number'}, "
                                           f"got {short_repr(v)}")

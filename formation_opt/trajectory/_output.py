@@ -724,7 +724,9 @@ def _write_trajectories(system: System, mission: MissionResult, out: OutputSet,
 
     n_pieces = {name: len(p.x) - 1 for name, p in zip(system.names, traj.drones)}
     warnings = list(traj.warnings) + piece_warnings(system.names, list(n_pieces.values()))
-    if opts.max_accel is None and met["max_accel_mps2"] > QUASI_STATIC_ACCEL:
+    # (quasi-static references only: dynamic ones carry the payload's inertia and the drones'
+    # accelerations, and the dense check judges them with it)
+    if opts.max_accel is None and not traj.dynamic and met["max_accel_mps2"] > QUASI_STATIC_ACCEL:
         warnings.append(f"references accelerate up to {met['max_accel_mps2']:.2g} m/s^2: the "
                         "formations are quasi-static (the payload swings under fast motion); "
                         "consider trajectory.max_accel")
