@@ -268,10 +268,27 @@ def _run(module: str, name: str):
     return call
 
 
+def _examples_epilog() -> str:
+    """Where the bundled examples are (the README's ``data/NAME.yaml`` work from any folder)."""
+    import textwrap
+    from importlib.resources import files
+
+    folder = files("formation_opt").joinpath("data")
+    names = sorted(p.name for p in folder.iterdir() if p.name.endswith((".yaml", ".csv")))
+    how = ("A missing data/NAME or NAME names the bundled file from any folder (formation-opt "
+           "solve data/crazyflie_3.yaml); an existing file of that name always wins.")
+    return "\n".join([f"bundled examples, in {folder}:",
+                      textwrap.fill(", ".join(names), 90, initial_indent="  ",
+                                    subsequent_indent="  "),
+                      textwrap.fill(how, 90, initial_indent="  ", subsequent_indent="  ")])
+
+
 def build_parser() -> argparse.ArgumentParser:
     from formation_opt import __version__
 
-    parser = argparse.ArgumentParser(prog="formation-opt", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="formation-opt", description=__doc__.split("\n")[0],
+                                     epilog=_examples_epilog(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"formation-opt {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 
 from formation_opt.core import InputError, atomic_write_csv, check_distinct_outputs, set_lock
-from formation_opt.model import CALIBRATE_DRONE_KEYS, load_system, read_yaml
+from formation_opt.model import CALIBRATE_DRONE_KEYS, example_path, load_system, read_yaml
 
 from ._calibrate import calibrate
 from ._geometry import CalibrationError
@@ -75,6 +75,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     smooth = _number(args, "smooth_s", 0.5, 0, None, unit="s")
     n_boot = _number(args, "bootstrap", 200, 0, MAX_BOOTSTRAP, integer=True)
     seed = _number(args, "seed", 0, 0, None, integer=True)
+    args.system, args.log = (example_path(p, quiet=quiet, command="calibrate")
+                             for p in (args.system, args.log))
     system = load_system(args.system, require_payload=False, require_drone=CALIBRATE_DRONE_KEYS)
     raw = read_yaml(args.system)
     report = _opt(args, "report", None)
@@ -196,6 +198,7 @@ def run_simulate_log(args: argparse.Namespace) -> int:
         raise InputError(f"the log would hold {frames} frames ({len(ors)} hovers x {hover:g} s x "
                          f"{rate:g} Hz; limit {MAX_SIM_FRAMES}): lower --hover-s or --rate-hz",
                          key="--hover-s/--rate-hz")
+    args.system = example_path(args.system, quiet=_opt(args, "quiet", False), command="simulate-log")
     system = load_system(args.system, require_payload=True, require_drone=CALIBRATE_DRONE_KEYS)
     if not system.payload.attachments_given:
         raise InputError("missing: simulate-log needs the true attachment vectors",

@@ -35,7 +35,7 @@ from .formation import (
     with_formations,
     write_outputs,
 )
-from .model import load_system
+from .model import example_path, load_system
 from .trajectory import parse_options as parse_trajectory_options
 from .trajectory import planned_files, planned_solves, write_trajectories
 
@@ -65,7 +65,8 @@ def check_count(value, key: str, lo: int, hi: int) -> int:
 
 def run_solve(args: argparse.Namespace) -> int:
     """Solve, verify and write every waypoint. Exit 0 all verified, 1 a waypoint infeasible."""
-    path = Path(args.mission) if args.mission else default_mission()
+    path = (example_path(args.mission, quiet=args.quiet, command="solve") if args.mission
+            else default_mission())
     starts = None if args.starts is None else check_count(args.starts, "--starts", 1, MAX_STARTS)
     audit = check_count(args.audit, "--audit", 0, MAX_AUDIT)
     refresh = check_count(args.refresh, "--refresh", 0, MAX_REFRESH)

@@ -26,8 +26,10 @@ def _whole_system(system, cert, delays_s, margins: bool, progress: bool):
 
 def run_certify(args) -> int:
     """lmi's ``certify`` with the whole system (drones, cables, payload) per waypoint."""
+    from formation_opt.model import example_path
     from lmi import run_certify as run
 
+    args.system = example_path(args.system, quiet=args.quiet, command="certify")
     return run(args, whole_system=_whole_system)
 
 
@@ -40,7 +42,7 @@ def run_tune(args) -> int:
     import yaml
 
     from formation_opt.core import InputError, atomic_write_text, check_writable_dir
-    from formation_opt.model import load_system
+    from formation_opt.model import example_path, load_system
 
     from ._tune import tune
 
@@ -53,6 +55,7 @@ def run_tune(args) -> int:
             if Path(target).is_dir():
                 raise InputError("expected a file name, got a folder", source=str(target), key=opt)
             check_writable_dir(Path(target).parent, opt)
+    args.system = example_path(args.system, quiet=args.quiet, command="tune")
     system = load_system(args.system)
     if not system.has_controller:
         raise InputError("missing (required: the gains to start from)", source=system.source,

@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 
 from ..core import OutputSet
+from ..model import example_path
 from . import (
     BAG_DIR,
     PX4_DIR,
@@ -42,7 +43,8 @@ def run_export(args: argparse.Namespace) -> int:
     fmts = parse_formats(args.format)
     outdir = Path(args.outdir)
     run = read_run(outdir)                       # refused before anything is locked or written
-    opts = export_options_for(run, args.mission)
+    opts = export_options_for(run, args.mission and example_path(args.mission, quiet=args.quiet,
+                                                                 command="export"))
     origins = parse_origin_args(args.origin, run.names)
     inputs = [(outdir / n, f"the solve output {n}")
               for n in ("trajectory.csv", "summary.json", "payload_trajectory.csv")]

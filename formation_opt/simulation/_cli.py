@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from ..core import InputError, OutputSet, check_writable_dir
-from ..model import KeyContext, System, check_payload_inertia, load_system
+from ..model import KeyContext, System, check_payload_inertia, example_path, load_system
 from ._engine import SimOptions, control_steps, simulate
 from ._output import ANIMATION, FIGURES, write_sim_outputs
 from ._references import hold_references, load_references
@@ -99,6 +99,7 @@ def simulate_outdir(system: System, outdir: str | Path, simdir: str | Path, opti
 
 def run_simulate(args: argparse.Namespace) -> int:
     """Exit 0 within the mission's limits, 1 a limit broken (named), 2 bad input."""
+    args.mission = example_path(args.mission, quiet=args.quiet, command="simulate")
     system = load_system(args.mission)
     opts = options_from_args(args)
     if args.waypoint is not None and args.waypoint < 0:

@@ -15,6 +15,7 @@ from ..core import (
     check_writable_dir,
     folder_lock,
 )
+from ..model import example_path
 
 STUDY_FILES = ("results.parquet", "summary.json", "study.png", "study.json")
 
@@ -41,6 +42,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         local = None
     else:
         local = LocalBackend(args.workers)           # (checks the count)
+    args.study = example_path(args.study, quiet=args.quiet, command="sweep")
     spec = load_study(args.study)
     out = Path(args.outdir)
     if out.exists() and not out.is_dir():
@@ -79,6 +81,7 @@ def run_compare(args: argparse.Namespace) -> int:
     from ..model import check_statically_determinate, load_system
     from ._compare import compare, read_references
 
+    args.mission = example_path(args.mission, quiet=args.quiet, command="compare")
     system = load_system(args.mission, require_mission=True)
     check_statically_determinate(system)     # (every row is a forward-statics rest state)
     if not (args.references or args.thesis_table_8_1):
