@@ -13,7 +13,6 @@ import pytest
 
 import formation_opt as fo
 from conftest import ROOT
-from formation_opt.model import example_path
 
 BUNDLED = ROOT / "formation_opt" / "data"      # where the wheel installs them too
 
@@ -87,6 +86,8 @@ def test_an_existing_file_wins_and_a_missing_one_lists_the_examples(tmp_path):
 
 
 def test_example_path_by_hand(tmp_path, monkeypatch, capsys):
+    from formation_opt.model import example_path
+
     monkeypatch.chdir(tmp_path)
     assert example_path("data/rigid_plate_4.yaml", quiet=True) == BUNDLED / "rigid_plate_4.yaml"
     assert example_path("rigid_plate_4.yaml") == BUNDLED / "rigid_plate_4.yaml"
