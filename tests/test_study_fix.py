@@ -159,3 +159,24 @@ def test_dask_backend_describes_itself_after_closing_its_client(tmp_path):
                                       "workers": 1}
     with pytest.raises(fo.InputError, match="--scheduler-file"):
         DaskBackend(scheduler_file=str(tmp_path / "missing.json"))
+
+
+def test_losing_the_scheduler_is_an_input_error_not_a_traceback():
+    distributed = pytest.importorskip("distributed")
+    import time
+
+    from formation_opt.study import DaskBackend
+
+    cluster = distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                       protocol="tcp", host="127.0.0.1", dashboard_address=None)
+    try:
+        backend = DaskBackend(scheduler=cluster.scheduler_address)
+        gen = backend.run(time.sleep, [(0,), (3,)])     # (the second task: at most 3 s)
+        assert next(gen) == (0, None)
+        cluster.close()                                 # the scheduler goes away mid-run
+        with pytest.raises(fo.InputError, match="--scheduler: lost the Dask scheduler"):
+            next(gen)
+        backend.close()
+        assert backend.client.status == "closed"
+    finally:
+        cluster.close()

@@ -106,6 +106,7 @@ class DaskBackend:
     def __init__(self, scheduler: str | None = None, scheduler_file: str | None = None,
                  client=None, timeout_s: float = 30.0):
         self._owns = False
+        self.option = "--scheduler-file" if scheduler_file else "--scheduler"
         if client is None:
             if scheduler_file is not None:
                 check_scheduler_file(scheduler_file)
@@ -142,22 +143,50 @@ class DaskBackend:
         return max(1, self.describe()["workers"])
 
     def run(self, fn: Callable, tasks: list[tuple]) -> Iterator[tuple[int, object]]:
+        """Yield ``(task index, result)`` as tasks finish on the cluster.
+
+        Losing the scheduler (it stopped, the network broke) is an ``InputError`` naming the
+        option: the tasks finished so far are kept by the caller, and the same command resumes.
+        An exception raised by a task itself propagates unchanged.
+        """
+        from concurrent.futures import CancelledError
+
         from distributed import as_completed
 
         futures = [self.client.submit(fn, *args, pure=False) for args in tasks]
         index = {f.key: i for i, f in enumerate(futures)}
         try:
             for fut in as_completed(futures):
-                yield index[fut.key], fut.result()
+                try:
+                    result = fut.result()
+                except (CancelledError, OSError) as exc:   # (CommClosedError is an OSError)
+                    where = self._info.get("scheduler") or "the scheduler"
+                    raise InputError(f"lost the Dask scheduler at {where} ({exc}); the tasks "
+                                     "finished so far are kept: run the same command again to "
+                                     "resume", key=self.option) from None
+                yield index[fut.key], result
         finally:
             for f in futures:
                 f.cancel()
 
     def close(self) -> None:
         """Close the client this backend connected (a client passed in is the caller's)."""
-        if self._owns and self._live():
+        if not self._owns or getattr(self.client, "status", "closed") == "closed":
+            return
+        if self._live():
             self.describe()                 # (kept for describe() after closing)
             self.client.close()
+            return
+        import logging  # the scheduler is gone: Dask would log a traceback
+        log = logging.getLogger("distributed.client")   # of its reconnection, cancelled here
+        level = log.level
+        log.setLevel(logging.CRITICAL)
+        try:
+            self.client.close(timeout=5)
+        except Exception:  # noqa: BLE001 - closing a client whose scheduler is gone
+            pass
+        finally:
+            log.setLevel(level)
 
     def __enter__(self) -> DaskBackend:
         return self
