@@ -91,7 +91,8 @@ def test_unusable_scheduler_file_is_refused_at_once(tmp_path, content, what):
 
 
 @pytest.mark.parametrize("extra", [["--workers", "0"], ["--workers", "-3"],
-                                   ["--scheduler", "tcp://a:1", "--scheduler-file", "x.json"]])
+                                   ["--scheduler", "tcp://a:1", "--scheduler-file", "x.json"],
+                                   ["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]])
 def test_bad_arguments_create_no_outdir(tmp_path, extra):
     out = tmp_path / "never"
     r = _cli("sweep", _study(tmp_path), "-o", out, *extra, timeout=60)
