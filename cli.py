@@ -125,6 +125,8 @@ def _add_certify(sub) -> None:
     p.add_argument("system", help="system YAML (drones and controller)")
     p.add_argument("--delay", type=float, default=None, help="delay in s (default: the file's)")
     p.add_argument("--alpha", type=float, default=1.0, help="decay rate (default 1.0)")
+    p.add_argument("--ki", type=float, default=1.0,
+                   help="controller.model integral: K_I = ki K_p, as `simulate --ki` (default 1)")
     p.add_argument("--unit-mass", action="store_true",
                    help="the thesis' matrices without masses (default: physical, divided by m_i)")
     p.add_argument("--json", default=None, help="write the JSON result here")
@@ -139,6 +141,9 @@ def _add_certify(sub) -> None:
                    help="LMI: theorem4 (default), jensen, wirtinger or bessel-legendre[:N]")
     p.add_argument("--no-whole-system", action="store_true",
                    help="skip the whole-system analysis (drones + cables + payload per waypoint)")
+    p.add_argument("--formations", default=None, metavar="OUTDIR",
+                   help="analyse the formations a solve wrote (OUTDIR or OUTDIR/formations.csv; "
+                        "re-verified) instead of solving the waypoints again (seed 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or terminal summary")
     p.set_defaults(func=_run("formation_opt.analysis._cli", "run_certify"))
 
@@ -151,12 +156,17 @@ def _add_tune(sub) -> None:
     p.add_argument("--delay", type=float, default=None, help="delay in s (default: the file's)")
     p.add_argument("--objective", choices=("decay", "delay_margin"), default="decay")
     p.add_argument("--alpha", type=float, default=1.0, help="decay rate of the certificate")
+    p.add_argument("--ki", type=float, default=1.0,
+                   help="controller.model integral: K_I = ki K_p, as `simulate --ki` (default 1)")
     p.add_argument("--scale-range", type=float, nargs=2, default=(0.25, 4.0), metavar=("LO", "HI"),
                    help="bounds of the gain factors (default 0.25 4)")
     p.add_argument("--max-evals", type=int, default=400, help="objective evaluations (default 400)")
     p.add_argument("--family", choices=("all", "stabilising", "coupling"), default="all",
                    help="gains searched: all (default), stabilising (K_p, K_d only), "
                         "coupling (K_p_ij, K_d_ij only); the others keep the file's values")
+    p.add_argument("--formations", default=None, metavar="OUTDIR",
+                   help="linearise about the formations a solve wrote (OUTDIR or "
+                        "OUTDIR/formations.csv; re-verified) instead of solving again (seed 0)")
     p.add_argument("--out", default=None, help="write the controller section YAML here")
     p.add_argument("--report", default=None, help="write a Markdown report here")
     p.add_argument("--quiet", action="store_true")

@@ -15,7 +15,7 @@ from ._bessel_legendre import (
     verify_bessel_legendre,
 )
 from ._certify import Certification, certify
-from ._cli import run_certify
+from ._cli import check_alpha_times_delay, check_delay_alpha_ki, run_certify
 from ._condition import Condition716, condition_716
 from ._exact import DelayMargin, Roots, characteristic_roots, delay_margin, rightmost_root
 from ._matrices import (
@@ -24,6 +24,7 @@ from ._matrices import (
     delay_matrices,
     delay_system,
     gains_from_system,
+    integral_delay_matrices,
     make_gains,
 )
 from ._multidelay import MultiDelayRoots, multi_delay_margin, multi_delay_roots
@@ -39,10 +40,17 @@ from ._theorem4 import (
     verify_certificate,
 )
 from ._threads import single_blas_thread
-from ._whole_system import DEFAULT_INERTIA_NOTE, WholeSystem, linearise, lumped_inertia
+from ._whole_system import (
+    DEFAULT_INERTIA_NOTE,
+    WholeSystem,
+    integral_gains,
+    linearise,
+    lumped_inertia,
+)
 
 __all__ = [
     "Gains", "DelaySystem", "make_gains", "gains_from_system", "delay_matrices", "delay_system",
+    "integral_delay_matrices",
     "Condition716", "condition_716",
     "s_star", "solve_theorem4", "verify_certificate", "LmiResult", "CertificateCheck",
     "NORMALISED_LMI_STATUS",
@@ -54,8 +62,8 @@ __all__ = [
     "BesselLegendreProblem", "make_problem", "parse_method", "best_method", "phi_matrix",
     "verify_bessel_legendre",
     "MultiDelayRoots", "multi_delay_roots", "multi_delay_margin",
-    "WholeSystem", "linearise", "lumped_inertia", "DEFAULT_INERTIA_NOTE",
-    "single_blas_thread", "run_certify",
+    "WholeSystem", "linearise", "lumped_inertia", "integral_gains", "DEFAULT_INERTIA_NOTE",
+    "single_blas_thread", "run_certify", "check_delay_alpha_ki", "check_alpha_times_delay",
 ]
 
 

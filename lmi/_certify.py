@@ -33,6 +33,11 @@ from ._structure import Decomposition, decompose
 from ._theorem4 import CertificateCheck, verify_certificate
 from ._threads import single_blas_thread
 
+INTEGRAL_NOTE = ("controller.model integral: condition 7.16, the delay LMIs, their margins and "
+                 "the drones-only exact roots without integrators are derived for the PD law 7.8 "
+                 "and describe the PD part only; the integral loop (K_I = ki K_p) is judged by "
+                 "the exact rightmost roots with its integrators (drones only, and the whole "
+                 "system per waypoint): no LMI certificate covers the integral law")
 H_CAP = 100.0  # largest delay searched when no exact delay margin bounds the LMI sweep
 
 
@@ -66,6 +71,13 @@ class Certification:
         Verify-only mode: the check of the given certificate.
     delays_per_drone_s : ndarray, shape (n,)
         The per-drone delays ``T_i`` used by condition 7.16.
+    ki_per_s : float or None
+        ``controller.model: integral`` (``K_I = ki K_p``); None for a PD controller. Condition
+        7.16, the LMIs, their sweeps and ``rightmost`` are then the PD part's (law 7.8, the law
+        they are derived for); the integral loop is judged by its exact roots with the
+        integrators: ``rightmost_integral`` (drones only) and the whole system's.
+    rightmost_integral : complex or None
+        Rightmost root of the drone subsystem with the integrators at delay h.
     timings_s : dict
         Wall time per stage.
     """
@@ -103,30 +115,45 @@ class Certification:
     whole_system: list | None = None
     whole_system_note: str = ""
     sweep_solver: str | None = None
+    whole_system_source: str = ""
+    ki_per_s: float | None = None
+    rightmost_integral: complex | None = None
+    integral_converged: bool | None = None
 
     certified = deprecated_alias("success", "certified")
     seconds = deprecated_alias("timings_s", "seconds")
     delays_per_drone = deprecated_alias("delays_per_drone_s", "delays_per_drone")
 
     @property
+    def integral(self) -> bool:
+        """An integral controller: the LMI parts are for its PD part only."""
+        return self.ki_per_s is not None
+
+    @property
     def decay_rate_holds(self) -> bool:
-        """Whole system (every waypoint) when analysed, else the drones-only model."""
+        """Whole system (every waypoint) when analysed, else the drones-only model (with the
+        integrators of an integral loop)."""
         done = [w for w in self.whole_system or [] if w["decay_rate_holds"] is not None]
         if done:
             return all(w["decay_rate_holds"] for w in done)
-        return bool(self.rightmost.real < -self.alpha)
+        r = self.rightmost_integral if self.integral else self.rightmost
+        return bool(r.real < -self.alpha)
 
-    def set_whole_system(self, entries: list | None, note: str = "") -> None:
+    def set_whole_system(self, entries: list | None, note: str = "", source: str = "") -> None:
         """Attach the whole-system analysis (one dict per waypoint); the verdict then also
-        needs the whole system's exact decay rate at every waypoint."""
+        needs the whole system's exact decay rate at every waypoint. ``source`` says which
+        formations were linearised (solved here with which seed, or read from a file)."""
         self.whole_system, self.whole_system_note = entries, note
+        self.whole_system_source = source
         if self.success and entries and not self.decay_rate_holds:
             bad = [w["waypoint"] for w in entries if w["decay_rate_holds"] is False]
             # a check failed (README: verification_failed), not "the LMI has no certificate"
             self.success, self.status = False, Status.VERIFICATION_FAILED
-            self.message = (f"not certified: the LMI certificate (drone subsystem) holds, but the "
-                            f"whole system's exact decay rate is below alpha = {self.alpha:g} at "
-                            + ", ".join(bad))
+            part = ("the PD part of the drone subsystem" if self.integral else "drone subsystem")
+            what = " (with the integrators)" if self.integral else ""
+            self.message = (f"not certified: the LMI certificate ({part}) holds, but the "
+                            f"whole system's exact decay rate{what} is below alpha = "
+                            f"{self.alpha:g} at " + ", ".join(bad))
 
     @property
     def exact_decay_rate(self) -> float:
@@ -212,8 +239,22 @@ class Certification:
         out["whole_system"] = self.whole_system
         if self.whole_system_note:
             out["whole_system_note"] = self.whole_system_note
+        if self.whole_system_source:
+            out["whole_system_formations"] = self.whole_system_source
         if self.user is not None:
             out["user_certificate"] = self.user.as_dict()
+        out["controller_model"] = "integral" if self.integral else "pd"
+        if self.integral:
+            r = self.rightmost_integral
+            out["exact"]["model"] += ": the PD part (law 7.8) of the integral controller"
+            out["integral"] = {
+                "ki_per_s": self.ki_per_s,
+                "note": INTEGRAL_NOTE,
+                "exact_drones_only": {"rightmost_root_real": r.real,
+                                      "rightmost_root_imag": abs(r.imag),
+                                      "decay_rate": -r.real,
+                                      "decay_rate_holds": bool(r.real < -self.alpha),
+                                      "converged": self.integral_converged}}
         return out
 
 
@@ -278,7 +319,7 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
             user_P: np.ndarray | None = None, user_Q: np.ndarray | None = None,
             structured: bool = True, progress: bool = False, method: str = "theorem4",
             order: int | None = None, best: bool = True,
-            sweep_solver: str = "auto") -> Certification:
+            sweep_solver: str = "auto", ki_per_s: float | None = None) -> Certification:
     """Certify controller gains against a communication delay.
 
     Parameters
@@ -314,10 +355,40 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
         ``auto`` uses warm-started SCS for blocks above 12 states (the verdict at the given
         delay keeps Clarabel first); ``clarabel`` keeps Clarabel first everywhere. Every
         certificate is verified in numpy either way.
+    ki_per_s : float, optional
+        For ``controller.model: integral`` (``K_I = ki K_p``, the simulator's law): the
+        drone subsystem's exact rightmost root with the integrators is computed and the
+        verdict also needs its decay rate (condition 7.16 and the LMIs certify the PD part
+        only). Ignored for a PD controller.
     """
+    if gains.controller.model != "integral":
+        ki_per_s = None
+    elif ki_per_s is None or not (math.isfinite(ki_per_s) and ki_per_s > 0):
+        raise ValueError(f"an integral controller needs ki_per_s > 0, got {ki_per_s!r}")
     with single_blas_thread():  # see lmi._threads: 2-10x on shared cores, same when idle
-        return _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, user_Q,
+        cert = _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, user_Q,
                         structured, progress, method, order, best, sweep_solver)
+        if ki_per_s is not None:
+            _set_integral(cert, gains, unit_mass, float(ki_per_s))
+    return cert
+
+
+def _set_integral(cert: Certification, gains: Gains, unit_mass: bool, ki: float) -> None:
+    """The drone subsystem with the integrators: exact rightmost root and the verdict."""
+    from ._matrices import integral_delay_matrices
+    from ._multidelay import multi_delay_roots
+
+    B1, B2 = integral_delay_matrices(gains, ki * np.asarray(gains.kp, float), unit_mass)
+    r = multi_delay_roots(B1, [B2], [cert.delay_s], count=1, N0=6)
+    cert.ki_per_s, cert.rightmost_integral = ki, complex(r.rightmost)
+    cert.integral_converged = bool(r.converged)
+    cert.message = (cert.message + f"; controller.model integral (ki = {ki:g}/s): condition "
+                    "7.16 and the LMI are derived for the PD law 7.8 and certify its PD part only")
+    if cert.success and not cert.rightmost_integral.real < -cert.alpha:
+        cert.success, cert.status = False, Status.VERIFICATION_FAILED
+        cert.message = (f"not certified: the PD part is certified, but the integral loop's "
+                        f"exact decay rate (drones with integrators, ki = {ki:g}/s) "
+                        f"{-cert.rightmost_integral.real:.4g} is below alpha = {cert.alpha:g}")
 
 
 def _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, user_Q,

@@ -21,6 +21,7 @@ from formation_opt.model import CERTIFY_DRONE_KEYS, load_system
 MAX_DELAY_S = 1000.0  # communication delays are milliseconds to seconds
 MAX_ALPHA_DELAY = 50.0  # e^(alpha h) up to ~5e21: beyond, S* data is not representable in a solver
 MAX_ALPHA = 1000.0  # 1/s: a decay rate beyond this is no physical requirement on a quadcopter team
+MAX_KI = 1000.0  # 1/s: the simulator's bound on --ki
 
 
 def plot_path(report: str | Path) -> Path:
@@ -42,6 +43,32 @@ def _check_number(value, key: str, *, positive: bool = False) -> float | None:
     return x
 
 
+def check_delay_alpha_ki(args) -> tuple[float | None, float, float]:
+    """The ``--delay`` (<= :data:`MAX_DELAY_S`), ``--alpha`` (0 < alpha <= :data:`MAX_ALPHA`)
+    and ``--ki`` (0 < ki <= :data:`MAX_KI`) checks of ``certify`` and ``tune``; returns
+    ``(delay or None, alpha, ki)``. Raises InputError naming the option."""
+    delay = _check_number(getattr(args, "delay", None), "--delay")
+    if delay is not None and delay > MAX_DELAY_S:
+        raise InputError(f"expected a delay of at most {MAX_DELAY_S:g} s, got {delay:g}", key="--delay")
+    alpha = _check_number(getattr(args, "alpha", 1.0), "--alpha", positive=True)
+    if alpha > MAX_ALPHA:
+        raise InputError(f"expected a decay rate of at most {MAX_ALPHA:g} 1/s, got {alpha:.4g}",
+                         key="--alpha")
+    ki = _check_number(getattr(args, "ki", 1.0), "--ki", positive=True)
+    if ki > MAX_KI:
+        raise InputError(f"expected an integral ratio ki of at most {MAX_KI:g} 1/s, got {ki:.4g}",
+                         key="--ki")
+    return delay, alpha, ki
+
+
+def check_alpha_times_delay(alpha: float, h: float, key: str) -> None:
+    """``alpha h <= MAX_ALPHA_DELAY`` (beyond, ``e^(alpha h)`` overflows the LMI data)."""
+    if alpha * h > MAX_ALPHA_DELAY:
+        raise InputError(f"alpha x delay = {alpha * h:.3g} is beyond what Theorem 4 can be "
+                         f"evaluated at (e^(alpha h) overflows the LMI data); expected "
+                         f"alpha x delay <= {MAX_ALPHA_DELAY:g}", key=key)
+
+
 def _load_matrix(path: str | None, key: str, d: int) -> np.ndarray | None:
     if path is None:
         return None
@@ -59,7 +86,8 @@ def _load_matrix(path: str | None, key: str, d: int) -> np.ndarray | None:
 
 
 def run_certify(args, whole_system=None) -> int:
-    """Run the certify subcommand; returns 0 (certified), 1 (not certified). Raises InputError.
+    """Run the certify subcommand; returns 0 (certified), 1 (not certified, or the ``--verify-p``
+    matrix is not a valid certificate). Raises InputError.
 
     ``whole_system(system, cert, delays_s, margins, progress)``, given by the caller (the analysis
     layer, which may import the formation solver), returns ``(list of dict, note)`` for the
@@ -69,28 +97,19 @@ def run_certify(args, whole_system=None) -> int:
     from ._matrices import gains_from_system
     from ._report import markdown, save_plot, summary
 
-    delay = _check_number(getattr(args, "delay", None), "--delay")
-    if delay is not None and delay > MAX_DELAY_S:
-        raise InputError(f"expected a delay of at most {MAX_DELAY_S:g} s, got {delay:g}", key="--delay")
-    alpha = _check_number(getattr(args, "alpha", 1.0), "--alpha", positive=True)
-    if alpha > MAX_ALPHA:
-        raise InputError(f"expected a decay rate of at most {MAX_ALPHA:g} 1/s, got {alpha:.4g}",
-                         key="--alpha")
+    delay, alpha, ki = check_delay_alpha_ki(args)
     # every output: a regular file (or new), none of the inputs, none of the other outputs
     check_distinct_outputs(
         [(args.json, "--json"), (args.report, "--report"),
          (plot_path(args.report) if args.report else None, "--report's figure")],
         inputs=[(args.system, "the system file"),
                 (getattr(args, "verify_p", None), "the --verify-p matrix"),
-                (getattr(args, "verify_q", None), "the --verify-q matrix")])
+                (getattr(args, "verify_q", None), "the --verify-q matrix"),
+                (getattr(args, "formations", None), "the --formations file")])
     system = load_system(args.system, require_payload=False, require_drone=CERTIFY_DRONE_KEYS)
     gains = gains_from_system(system, delay)
-    h = float(np.max(gains.delay_s)) if delay is None else delay
-    if alpha * h > MAX_ALPHA_DELAY:
-        raise InputError(f"alpha x delay = {alpha * h:.3g} is beyond what Theorem 4 can be "
-                         f"evaluated at (e^(alpha h) overflows the LMI data); expected "
-                         f"alpha x delay <= {MAX_ALPHA_DELAY:g}",
-                         key="--alpha" if delay is None else "--delay")
+    check_alpha_times_delay(alpha, float(np.max(gains.delay_s)) if delay is None else delay,
+                            "--alpha" if delay is None else "--delay")
     d = 6 * gains.n
     user_P = _load_matrix(getattr(args, "verify_p", None), "--verify-p", d)
     user_Q = _load_matrix(getattr(args, "verify_q", None), "--verify-q", d)
@@ -109,7 +128,7 @@ def run_certify(args, whole_system=None) -> int:
              "solved; --no-sweep skips them)")
     cert = certify(gains, unit_mass=bool(args.unit_mass), alpha=alpha, sweeps=sweeps,
                    user_P=user_P, user_Q=user_Q, progress=not quiet,
-                   method=method, order=order)
+                   method=method, order=order, ki_per_s=ki)
     if whole_system is not None and not getattr(args, "no_whole_system", False):
         cert.set_whole_system(*whole_system(system, cert, gains.delay_s, sweeps, not quiet))
     result = cert.to_json()
@@ -134,4 +153,5 @@ def run_certify(args, whole_system=None) -> int:
             atomic_write_set(files)
     if not quiet:
         print(summary(cert))
-    return 0 if cert.success else 1
+    # a --verify-p matrix that is no certificate is a well-formed "no" to that question
+    return 0 if cert.success and (cert.user is None or cert.user.success) else 1

@@ -246,3 +246,39 @@ def delay_system(gains: Gains, unit_mass: bool = False, delay_s: float | None = 
     A1, A2 = delay_matrices(gains, unit_mass)
     h = float(np.max(gains.delay_s)) if delay_s is None else float(delay_s)
     return DelaySystem(A1, A2, h, UNIT_MASS if unit_mass else PHYSICAL)
+
+
+def integral_delay_matrices(gains: Gains, integral_gains, unit_mass: bool = False
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`delay_matrices` with the integrators of ``controller.model: integral``.
+
+    State ``[Z; x]`` (3n + 6n): ``Z_i' = E_i = -x_i`` (the position error about the
+    equilibrium, reference fixed) and ``K_I,i Z_i`` added to drone i's force, so its velocity
+    rows get ``M_i^-1 K_I,i Z_i`` (the simulator's law, ``K_I,i = ki K_p,i``). The delayed
+    matrix only gains zero rows and columns: the integrators use each drone's own error.
+
+    Parameters
+    ----------
+    gains : Gains
+    integral_gains : array_like, shape (n, 3, 3)
+        ``K_I,i``.
+    unit_mass : bool
+
+    Returns
+    -------
+    A1, A2 : ndarray, shape (9n, 9n)
+    """
+    n = gains.n
+    A1, A2 = delay_matrices(gains, unit_mass)
+    minv = np.ones(n) if unit_mass else 1.0 / np.asarray(gains.masses_kg, float)
+    KI = np.asarray(integral_gains, float)
+    m = 3 * n
+    B1 = np.zeros((m + 6 * n, m + 6 * n))
+    B1[m:, m:] = A1
+    for i in range(n):
+        z = slice(3 * i, 3 * i + 3)
+        pos = slice(m + 6 * i, m + 6 * i + 3)
+        vel = slice(m + 6 * i + 3, m + 6 * i + 6)
+        B1[z, pos] = -np.eye(3)
+        B1[vel, z] = minv[i] * KI[i]
+    return B1, np.pad(A2, ((m, 0), (m, 0)))

@@ -93,6 +93,13 @@ def markdown(c: Certification, plot_name: str | None = None) -> str:
              "drone's own delay" + (": the verdict's decay rate refers to it." if c.whole_system
                                     else " (not analysed here).") + "\n")
     L.append(f"Status `{c.status.value}`: {c.message}.\n")
+    if c.integral:
+        from ._certify import INTEGRAL_NOTE
+        r = c.rightmost_integral
+        L.append(f"**Integral controller (ki = {c.ki_per_s:g}/s).** {INTEGRAL_NOTE[0].upper()}"
+                 f"{INTEGRAL_NOTE[1:]}. Drones only with the integrators at h = {c.delay_s:g} s: "
+                 f"rightmost root {r.real:.6g} +- {abs(r.imag):.6g}i, decay rate "
+                 f"{-r.real:.6g} {'>' if r.real < -c.alpha else '<='} alpha = {c.alpha:g}.\n")
     L.append(f"- Convention: {convention_text(c)}.")
     L.append("- State per drone [qt_i - q*_i; d/dt qt_i], stacked (6n); single worst-case delay "
              "h = max_i T_i.")
@@ -219,6 +226,12 @@ def _whole_system_md(c: Certification) -> list:
         L.append(f"| {w['waypoint']} | {w['n_states']} | {w['rightmost_root_real']:.5g} +- "
                  f"{w['rightmost_root_imag']:.4g}i | {'yes' if w['decay_rate_holds'] else 'NO'} | "
                  f"{_margin_txt(w)} | {d.real:.5g} +- {abs(d.imag):.4g}i |")
+    if any(w.get("integrators") for w in c.whole_system):
+        L.append(f"\nIntegral controller: the whole system includes the 3n integrators (K_I = "
+                 f"{c.ki_per_s:g} K_p); its rightmost roots and delay margins are the integral "
+                 "loop's.")
+    if c.whole_system_source:
+        L.append(f"\nFormations: {c.whole_system_source}.")
     if c.whole_system_note:
         L.append(f"\nAssumption: {c.whole_system_note}.")
     L.append("")
@@ -240,7 +253,9 @@ def summary(c: Certification) -> str:
     """A short terminal summary."""
     d = c.to_json()
     lines = [
-        f"certify: {'CERTIFIED' if c.success else 'NOT CERTIFIED'}  ({c.convention}, h = {c.delay_s:g} s, alpha = {c.alpha:g})",
+        f"certify: {'CERTIFIED' if c.success else 'NOT CERTIFIED'}  ({c.convention}, h = {c.delay_s:g} s, alpha = {c.alpha:g})"
+        + ("" if c.user is None else
+           f"; your --verify-p certificate: {'VALID' if c.user.success else 'NOT VALID'}"),
         f"  status {c.status.value}: {c.message}",
         f"  condition 7.16: {'pass' if c.condition.success else 'FAIL'} (min eig per drone "
         + ", ".join(f"{v:.5g}" for v in c.condition.min_eigenvalues[:6]) + (" ..." if c.gains.n > 6 else "") + ")",
@@ -248,7 +263,13 @@ def summary(c: Certification) -> str:
         f"{c.lmi.status.value}, margin {_fmt(c.lmi.margin)}, verified {'yes' if c.lmi.verified else 'no'};"
         f"  Theorem 4 with Q = I: {c.lmi_q_identity.status.value}",
         f"  LMI method: {method_label(c.method, c.order)}",
-        f"  exact rightmost root (drones only) {c.rightmost.real:.5g}{'+-' + format(abs(c.rightmost.imag), '.4g') + 'i' if c.rightmost.imag else ''}"
+        *([f"  controller.model integral (ki = {c.ki_per_s:g}/s): condition 7.16, the LMIs and "
+           "the margins below are for the PD part (law 7.8) only",
+           f"  exact rightmost root with the integrators (drones only) "
+           f"{c.rightmost_integral.real:.5g}+-{abs(c.rightmost_integral.imag):.4g}i (decay rate "
+           f"{'holds' if c.rightmost_integral.real < -c.alpha else 'FAILS'})"]
+          if c.integral else []),
+        f"  exact rightmost root (drones only{', PD part' if c.integral else ''}) {c.rightmost.real:.5g}{'+-' + format(abs(c.rightmost.imag), '.4g') + 'i' if c.rightmost.imag else ''}"
         f" (decay rate {'holds' if d['exact']['decay_rate_holds'] else 'fails'})",
         # like with like: the same question asked of the LMI and of the exact roots
         f"  largest delay keeping decay rate {c.alpha:g}: LMI "
@@ -266,9 +287,21 @@ def summary(c: Certification) -> str:
         if w["decay_rate_holds"] is None:
             lines.append(f"  whole system {w['waypoint']}: not analysed ({w['message']})")
             continue
-        lines.append(f"  whole system {w['waypoint']}: rightmost {w['rightmost_root_real']:.5g}"
+        lines.append(f"  whole system {w['waypoint']}"
+                     f"{' (with integrators)' if w.get('integrators') else ''}: rightmost "
+                     f"{w['rightmost_root_real']:.5g}"
                      f"+-{w['rightmost_root_imag']:.4g}i (decay rate "
                      f"{'holds' if w['decay_rate_holds'] else 'FAILS'}), delay margin {_margin_txt(w)}")
     if c.whole_system is None and c.whole_system_note:
         lines.append(f"  whole system: {c.whole_system_note}")
+    elif c.whole_system_note:
+        lines.append(f"  whole system assumption: {c.whole_system_note}")
+    if c.whole_system is not None and c.whole_system_source:
+        lines.append(f"  whole system formations: {c.whole_system_source}")
+    if c.user is not None:
+        u = c.user
+        lines.append(f"  your certificate (--verify-p): {'VALID' if u.success else 'NOT VALID'} "
+                     f"at h = {c.delay_s:g} s, alpha = {c.alpha:g} (min eig P {u.p_min_eig:.4g}, "
+                     f"min eig Q {u.q_min_eig:.4g}, max eig S* {u.s_max_eig:.4g})"
+                     + ("" if u.success else f": {u.message}; exit status 1"))
     return "\n".join(lines)

@@ -26,7 +26,17 @@ manifold's curvature contributes ``sum_i lambda0_i N^T H_i N``, ``H_i`` the Hess
     M_r = N^T M N,  K_r = N^T K_c N + sum_i T_i / (2 l_i) N^T H_i N,  D_r = N^T D_c N,
 
 ``K_c``, ``D_c`` the undelayed gains on the drone rows and ``K_tau``, ``D_tau`` the coupling gains
-of the drones whose delay is tau. A single drone holding a point mass gives the pendulum
+of the drones whose delay is tau.
+
+Integral action (``controller.model: integral``, the simulator's law): drone i's force also
+gets ``K_I,i Z_i`` with ``Z_i' = E_i = -(q_i - q_i0)`` at fixed references (``K_I,i = ki K_p,i``,
+``ki`` the simulator's ``--ki``). With ``integral_gains`` the state becomes
+``x = [Z; z; z']`` (3n more entries)::
+
+    Z' = -N_q z,   M_r z'' = ... + N_q^T K_I Z,
+
+``N_q`` the drone rows of N; the integrators use each drone's own error, never a delayed one.
+A single drone holding a point mass gives the pendulum
 ``omega^2 = g / l`` in the limit of stiff gains (the tests check this and a finite-difference
 linearisation of an independent stiff-spring model).
 """
@@ -67,6 +77,8 @@ class WholeSystem:
         Payload rotation included.
     equilibrium_residual_n : float
         ``|F0 + C^T lambda0|`` of the payload rows (N): the formation's force balance.
+    n_integrators : int
+        3n with integral action (the first 3n states are ``Z``), else 0.
     """
 
     A0: np.ndarray
@@ -75,6 +87,7 @@ class WholeSystem:
     basis: np.ndarray
     rigid: bool
     equilibrium_residual_n: float
+    n_integrators: int = 0
 
     @property
     def dim(self) -> int:
@@ -106,8 +119,8 @@ def _jacobians(q, qL, rho, rigid):
 
 def linearise(masses_kg, cable_lengths_m, payload_mass_kg, attachments_m, positions_m,
               payload_position_m, payload_rotation, tensions_n, kp, kd, kp_coupling, kd_coupling,
-              delays_s, *, inertia=None, gravity: float = 9.81, rigid: bool | None = None
-              ) -> WholeSystem:
+              delays_s, *, inertia=None, gravity: float = 9.81, rigid: bool | None = None,
+              integral_gains=None) -> WholeSystem:
     """Linearise the whole closed loop about one formation (module docstring).
 
     Parameters
@@ -131,6 +144,9 @@ def linearise(masses_kg, cable_lengths_m, payload_mass_kg, attachments_m, positi
     gravity : float
     rigid : bool, optional
         Include the payload rotation (default: when some attachment is off the centre of mass).
+    integral_gains : array_like, shape (n, 3, 3), optional
+        ``K_I,i`` of an integral loop (module docstring; :func:`integral_gains`): the state
+        gets the 3n integrators first. None (default): the PD law 7.8.
     """
     m = np.asarray(masses_kg, float)
     ls = np.asarray(cable_lengths_m, float)
@@ -195,4 +211,23 @@ def linearise(masses_kg, cable_lengths_m, payload_mass_kg, attachments_m, positi
         else:
             As.append(A)
             taus.append(key)
-    return WholeSystem(A0, As, taus, N, rigid, resid)
+    if integral_gains is None:
+        return WholeSystem(A0, As, taus, N, rigid, resid)
+    KI = np.zeros((L, L))
+    for i, Ki in enumerate(np.asarray(integral_gains, float)):
+        KI[3 * i:3 * i + 3, 3 * i:3 * i + 3] = Ki
+    Nq = N[:L]
+    big = np.zeros((L + 2 * k, L + 2 * k))
+    big[:L, L:L + k] = -Nq                            # Z' = E = -(drone rows of N z)
+    big[L:, L:] = A0
+    big[L + k:, :L] = Minv @ (Nq.T @ KI)              # + N_q^T K_I Z on the drone rows
+    pad = [np.pad(A, ((L, 0), (L, 0))) for A in As]
+    return WholeSystem(big, pad, taus, N, rigid, resid, L)
+
+
+def integral_gains(controller, ki_per_s: float | None) -> np.ndarray | None:
+    """``K_I,i = ki K_p,i`` (n, 3, 3) for ``controller.model: integral`` (the simulator's law,
+    ``ki`` its ``--ki``), None for a PD controller (or ``ki`` None)."""
+    if getattr(controller, "model", "pd") != "integral" or ki_per_s is None:
+        return None
+    return float(ki_per_s) * np.asarray(controller.kp, float)

@@ -4,8 +4,26 @@ from __future__ import annotations
 
 import numpy as np
 
+SOLVED_HERE = ("solved here with the default solver options (seed 0, as `formation-opt solve` "
+               "without --seed); where equal-cost optimal formations exist (a point-mass "
+               "payload's circle) the whole-system numbers are this formation's: "
+               "--formations OUTDIR analyses the ones a solve wrote")
 
-def _whole_system(system, cert, delays_s, margins: bool, progress: bool):
+
+def formations_for(system, path):
+    """``(formations or None, source text)``: read and verified from ``path`` (``--formations``),
+    or None (the caller solves: seed 0)."""
+    if path is None:
+        return None, SOLVED_HERE
+    from ._formations_csv import read_formations
+
+    forms = read_formations(system, path)
+    bad = [k for k, f in enumerate(forms) if not f.success]
+    return forms, (f"read from {path} and re-verified against the physics"
+                   + (f" (not analysed: waypoint(s) {bad})" if bad else ""))
+
+
+def _whole_system(system, cert, delays_s, margins: bool, progress: bool, formations_path=None):
     from ._whole_system import whole_system_stability
 
     if not system.waypoints:
@@ -15,25 +33,32 @@ def _whole_system(system, cert, delays_s, margins: bool, progress: bool):
     if not np.all(np.isfinite(system.cable_lengths_m)) or not np.all(np.isfinite(system.masses_kg)):
         return None, ("the file gives no cable lengths (drones[i].cable_length): the whole "
                       "system was not analysed")
+    forms, source = formations_for(system, formations_path)
     res = whole_system_stability(system, alpha=cert.alpha, delays_s=delays_s, margins=margins,
-                                 progress=progress)
+                                 progress=progress, ki_per_s=cert.ki_per_s, formations=forms)
     note = ""
     if any(r.inertia_assumed for r in res):
         from lmi import DEFAULT_INERTIA_NOTE
         note = DEFAULT_INERTIA_NOTE
-    return [r.to_json() for r in res], note
+    return [r.to_json() for r in res], note, source
 
 
 def run_certify(args) -> int:
     """lmi's ``certify`` with the whole system (drones, cables, payload) per waypoint."""
+    from functools import partial
+
     from lmi import run_certify as run
 
-    return run(args, whole_system=_whole_system)
+    path = getattr(args, "formations", None)
+    if path is not None and getattr(args, "no_whole_system", False):
+        from formation_opt.core import InputError
+        raise InputError("--formations gives the formations of the whole-system analysis, "
+                         "which --no-whole-system skips", key="--formations")
+    return run(args, whole_system=partial(_whole_system, formations_path=path))
 
 
 def run_tune(args) -> int:
     """``formation-opt tune``: 0 when certified gains better than the file's were found, else 1."""
-    import math
     import sys
     from pathlib import Path
 
@@ -41,12 +66,14 @@ def run_tune(args) -> int:
 
     from formation_opt.core import InputError, atomic_write_text, check_writable_dir
     from formation_opt.model import load_system
+    from lmi import check_alpha_times_delay, check_delay_alpha_ki
 
     from ._tune import tune
 
-    delay = args.delay
-    if delay is not None and (not math.isfinite(delay) or delay < 0):
-        raise InputError(f"expected a finite delay >= 0 in seconds, got {delay!r}", key="--delay")
+    delay, alpha, ki = check_delay_alpha_ki(args)   # the same limits as certify
+    if args.max_evals < 1:
+        raise InputError(f"expected at least 1 objective evaluation, got {args.max_evals}",
+                         key="--max-evals")
     lo, hi = args.scale_range
     for opt, target in (("--out", args.out), ("--report", args.report)):
         if target:
@@ -54,12 +81,16 @@ def run_tune(args) -> int:
                 raise InputError("expected a file name, got a folder", source=str(target), key=opt)
             check_writable_dir(Path(target).parent, opt)
     system = load_system(args.system)
+    forms, source = formations_for(system, getattr(args, "formations", None))
     if not system.has_controller:
         raise InputError("missing (required: the gains to start from)", source=system.source,
                          key="controller")
-    res = tune(system, delay_s=delay, objective=args.objective, alpha=args.alpha,
+    check_alpha_times_delay(alpha, float(np.max(system.controller.delay_s)) if delay is None
+                            else delay, "--alpha" if delay is None else "--delay")
+    res = tune(system, delay_s=delay, objective=args.objective, alpha=alpha,
                bounds=(lo, hi), max_evals=args.max_evals, family=args.family,
-               progress=not args.quiet and sys.stderr.isatty())
+               progress=not args.quiet and sys.stderr.isatty(), ki_per_s=ki, formations=forms)
+    res.formations_source = source
     text = yaml.safe_dump({"controller": res.controller}, sort_keys=False, default_flow_style=None)
     if args.out:
         atomic_write_text(args.out, "# formation-opt tune: " + res.message + "\n" + text)
@@ -75,16 +106,23 @@ def run_tune(args) -> int:
         s, t = res.seed, res.tuned
         print(f"tune: {'IMPROVED' if res.success else 'NO CERTIFIED IMPROVEMENT'} ({res.message}; "
               f"family {res.family}, {res.evaluations} evaluations, {res.seconds:.1f} s)")
-        print(f"  whole-system exact decay rate: file {s['decay_rate']:.5g} -> tuned "
-              f"{t['decay_rate']:.5g}")
+        at = f"at delay {_delay_txt(res.simulated_delay_s or system.controller.delay_s)} s"
+        print(f"  formations: {res.formations_source}")
+        if res.ki_per_s is not None:
+            print(f"  controller.model integral (ki = {res.ki_per_s:g}/s): the exact roots and "
+                  "the simulations include the integrators; condition 7.16 and the LMI "
+                  "certificate are for the PD part (law 7.8) only")
+        print(f"  whole-system exact decay rate {at}"
+              f"{' (with integrators)' if res.ki_per_s is not None else ''}: file "
+              f"{s['decay_rate']:.5g} -> tuned {t['decay_rate']:.5g}")
         print(f"  condition 7.16 min eig: file {s['condition_716_min_eig']:.4g} -> tuned "
               f"{t['condition_716_min_eig']:.4g}")
         if res.simulated_decay_seed is not None and res.simulated_decay_tuned is not None:
-            print(f"  simulated payload-push decay (MuJoCo): file {res.simulated_decay_seed:.4g} "
-                  f"-> tuned {res.simulated_decay_tuned:.4g} 1/s")
+            print(f"  simulated payload-push decay (MuJoCo, {at}): file "
+                  f"{res.simulated_decay_seed:.4g} -> tuned {res.simulated_decay_tuned:.4g} 1/s")
         if res.step_seed is not None and res.step_tuned is not None:
             a, b = res.step_seed, res.step_tuned
-            print(f"  simulated {100 * a.step_m:g} cm step of the payload reference (MuJoCo): "
+            print(f"  simulated {100 * a.step_m:g} cm step of the payload reference (MuJoCo, {at}): "
                   f"settling {_opt(a.settling_time_s)} -> {_opt(b.settling_time_s)} s, "
                   f"overshoot {a.overshoot_pct:.3g} -> {b.overshoot_pct:.3g} %, peak tension "
                   f"{a.peak_tension_n:.4g} -> {b.peak_tension_n:.4g} N")
@@ -98,7 +136,13 @@ def tune_markdown(system, res, objective: str, step_png: str | None = None) -> s
     L = ["# Gain tuning (whole system)\n",
          f"**{'Improved' if res.success else 'No certified improvement'}**: {res.message}. "
          f"Objective: {objective} of the whole system (drones + cables + payload), worst "
-         f"waypoint; gains searched: {res.family}; {res.evaluations} evaluations in {res.seconds:.1f} s.\n",
+         f"waypoint; gains searched: {res.family}; {res.evaluations} evaluations in {res.seconds:.1f} s. "
+         f"Every number (exact roots, certificate, MuJoCo runs) is at delay "
+         f"{_delay_txt(res.simulated_delay_s or system.controller.delay_s)} s. Formations: "
+         f"{res.formations_source}.\n",
+         *([f"Integral controller (ki = {res.ki_per_s:g}/s): the exact roots and the MuJoCo runs "
+            "include the integrators; condition 7.16 and the LMI certificate are derived for the "
+            "PD law 7.8 and hold for its PD part only.\n"] if res.ki_per_s is not None else []),
          "| | file's gains | tuned |", "|---|---|---|",
          f"| exact decay rate (whole system) | {s['decay_rate']:.6g} | {t['decay_rate']:.6g} |",
          f"| exact delay margin (whole system, s) | {_dm(s)} | {_dm(t)} |",
@@ -131,6 +175,11 @@ def tune_markdown(system, res, objective: str, step_png: str | None = None) -> s
     L.append("```yaml\n" + yaml.safe_dump({"controller": res.controller}, sort_keys=False,
                                           default_flow_style=None) + "```\n")
     return "\n".join(L)
+
+
+def _delay_txt(T) -> str:
+    T = [float(x) for x in np.atleast_1d(T)]
+    return f"{T[0]:g}" if len(set(T)) == 1 else "[" + ", ".join(f"{x:g}" for x in T) + "]"
 
 
 def _opt(x) -> str:

@@ -107,7 +107,8 @@ def formation_for_gains(system, controller, formation):
 
 
 def simulated_step(system, controller, formation, step_m: float = 0.05, axis: int = 0,
-                   settle_s: float = 1.0, hold_s: float = 8.0) -> StepResponse | None:
+                   settle_s: float = 1.0, hold_s: float = 8.0,
+                   ki_per_s: float = 1.0) -> StepResponse | None:
     """Step of the payload reference in the MuJoCo closed loop with ``controller``.
 
     Parameters
@@ -120,6 +121,8 @@ def simulated_step(system, controller, formation, step_m: float = 0.05, axis: in
         not the file's, as the references depend on the gains).
     step_m : float
         Step of the payload reference (m), along ``axis``.
+    ki_per_s : float
+        ``model: integral``: ``K_I = ki K_p`` (the simulator's ``--ki``).
 
     Returns
     -------
@@ -148,7 +151,7 @@ def simulated_step(system, controller, formation, step_m: float = 0.05, axis: in
                       np.stack([q, q, q]), fr.positions_m, fr.positions_m + e, fr.position_m,
                       fr.position_m + e, q, q, fr.thrusts_n, fr.tensions_n)
     try:
-        run = simulate(sysm, refs, SimOptions(hold_s=hold_s))
+        run = simulate(sysm, refs, SimOptions(hold_s=hold_s, ki_per_s=ki_per_s))
     except (InputError, ValueError):
         return None
     if not run.completed:

@@ -54,6 +54,9 @@ class TuneResult:
     simulated_decay_tuned: float | None = None
     step_seed: object | None = None
     step_tuned: object | None = None
+    simulated_delay_s: list | None = None
+    formations_source: str = ""
+    ki_per_s: float | None = None
 
 
 def _scaled(c, f):
@@ -64,10 +67,11 @@ def _scaled(c, f):
     return replace(c, kp=kp, kd=kd, kp_coupling=c.kp_coupling * f[6], kd_coupling=c.kd_coupling * f[7])
 
 
-def _evaluate(system: System, c, forms, T, objective: str) -> dict:
+def _evaluate(system: System, c, forms, T, objective: str, ki_per_s: float = 1.0) -> dict:
     from lmi import (
         condition_716,
         gains_from_system,
+        integral_gains,
         linearise,
         multi_delay_margin,
         multi_delay_roots,
@@ -82,7 +86,7 @@ def _evaluate(system: System, c, forms, T, objective: str) -> dict:
         ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
                        system.payload.attachments_m, fr.positions_m, fr.position_m, fr.rotation,
                        fr.tensions_n, c.kp, c.kd, c.kp_coupling, c.kd_coupling, T, inertia=J,
-                       gravity=system.gravity)
+                       gravity=system.gravity, integral_gains=integral_gains(c, ki_per_s))
         r = multi_delay_roots(ws.A0, ws.As, ws.taus, count=1, N0=4).rightmost
         roots.append(r)
         worst_re = max(worst_re, r.real)
@@ -111,8 +115,15 @@ def _certificate(system: System, c, T, alpha: float) -> tuple[bool, str]:
 def tune(system: System, *, delay_s: float | None = None, objective: str = "decay",
          alpha: float = 1.0, bounds: tuple[float, float] = (0.25, 4.0), max_evals: int = 400,
          time_limit_s: float = 45.0, formations=None, progress: bool = False,
-         simulate_push: bool = True, family: str = "all", step_m: float = 0.05) -> TuneResult:
+         simulate_push: bool = True, family: str = "all", step_m: float = 0.05,
+         ki_per_s: float = 1.0) -> TuneResult:
     """Search the gain factors (module docstring). Returns a :class:`TuneResult`.
+
+    Everything (the exact roots, the certificate, the simulated push and step) is evaluated at
+    the analysed delays ``delay_s`` (default: the file's). For ``controller.model: integral``
+    the whole system's roots include the integrators (``K_I = ki_per_s K_p`` with the scaled
+    ``K_p``, :func:`lmi.linearise`) and the simulations fly the integral loop; condition 7.16
+    and the LMI certificate are for the PD part (law 7.8) only.
 
     With ``simulate_push`` the report also gets, for the file's and the tuned gains in the
     MuJoCo closed loop at the first waypoint, the decay of a 2 cm payload push
@@ -136,8 +147,13 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
     if formations is None:
         from formation_opt.formation import solve_mission
         formations = solve_mission(system).formations
+    T = np.array(system.controller.delay_s if delay_s is None
+                 else np.full(system.n, float(delay_s)), float)
+    # every evaluation and simulation at the analysed delays (the equilibrium formations do
+    # not depend on the delays, only on the gains)
+    system = replace(system, controller=replace(system.controller, delay_s=T))
     c0 = system.controller
-    T = np.array(c0.delay_s if delay_s is None else np.full(system.n, float(delay_s)), float)
+    ki = float(ki_per_s)
     t0 = time.perf_counter()
     hist: list = []
 
@@ -155,7 +171,7 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
         x = np.zeros(8)
         x[free] = y
         f = np.exp(x)
-        ev = _evaluate(system, _scaled(c0, f), formations, T, objective)
+        ev = _evaluate(system, _scaled(c0, f), formations, T, objective, ki)
         s = score(ev)
         hist.append((f.copy(), s, ev))
         return s
@@ -163,7 +179,7 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
     from lmi import single_blas_thread
 
     with single_blas_thread():  # one BLAS thread: 2-10x on shared cores (lmi._threads)
-        seed_ev = _evaluate(system, c0, formations, T, objective)
+        seed_ev = _evaluate(system, c0, formations, T, objective, ki)
         k = len(free)
         x0 = np.zeros(k)
         try:
@@ -180,7 +196,7 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
         for w in (1.0, 0.75, 0.5, 0.25, 0.0):  # towards the file's gains until certified
             f = np.exp(w * np.log(f_best))
             c = _scaled(c0, f)
-            ev = _evaluate(system, c, formations, T, objective) if w != 1.0 else best[2]
+            ev = _evaluate(system, c, formations, T, objective, ki) if w != 1.0 else best[2]
             if not ev["condition_716"]:
                 continue
             cert_ok, meth = _certificate(system, c, T, alpha)
@@ -194,7 +210,8 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
         better = best_ev["decay_rate"] > seed_ev["decay_rate"] if objective == "decay" else \
             best_ev["delay_margin_s"] > seed_ev["delay_margin_s"]
         ok = bool(cert_ok and better)
-        msg = (f"tuned gains improve the {objective} and are certified ({meth})" if ok else
+        part = " for the PD part (law 7.8)" if c0.model == "integral" else ""
+        msg = (f"tuned gains improve the {objective} and are certified ({meth}{part})" if ok else
                "no certified improvement found" if not cert_ok else
                "certified, but no improvement over the file's gains")
         ctrl = {"model": c.model, "kp": _gain_txt(c.kp, system.names),
@@ -205,15 +222,20 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
         if not np.allclose(c.graph + np.eye(system.n), 1.0):
             ctrl["graph"] = c.graph.tolist()
         res = TuneResult(ok, Status.OPTIMAL if ok else Status.NOT_CONVERGED, msg, f_best, seed_ev, best_ev,
-                         ctrl, len(hist), 0.0, [(h[0].tolist(), h[1]) for h in hist], family=family)
+                         ctrl, len(hist), 0.0, [(h[0].tolist(), h[1]) for h in hist], family=family,
+                         ki_per_s=ki if c0.model == "integral" else None)
+        res.simulated_delay_s = T.tolist()  # the analysed delays: of every number
         if simulate_push:  # independent check in the nonlinear simulator (first waypoint)
-            res.simulated_decay_seed = simulated_push_decay(system, c0, formations[0])
-            res.step_seed = simulated_step(system, c0, formations[0], step_m=step_m)
+            res.simulated_decay_seed = simulated_push_decay(system, c0, formations[0],
+                                                            ki_per_s=ki)
+            res.step_seed = simulated_step(system, c0, formations[0], step_m=step_m, ki_per_s=ki)
             f_tuned = formation_for_gains(system, c, formations[0])  # one solve for both runs
             if f_tuned is not None:
                 sys_tuned = replace(system, controller=c)
-                res.simulated_decay_tuned = simulated_push_decay(sys_tuned, c, f_tuned)
-                res.step_tuned = simulated_step(sys_tuned, c, f_tuned, step_m=step_m)
+                res.simulated_decay_tuned = simulated_push_decay(sys_tuned, c, f_tuned,
+                                                                 ki_per_s=ki)
+                res.step_tuned = simulated_step(sys_tuned, c, f_tuned, step_m=step_m,
+                                                ki_per_s=ki)
         res.seconds = time.perf_counter() - t0
         return res
 
@@ -243,11 +265,12 @@ def _pair_txt(k, graph):
 
 
 def simulated_push_decay(system: System, controller, formation, push_m: float = 0.02,
-                         hold_s: float = 8.0) -> float | None:
+                         hold_s: float = 8.0, ki_per_s: float = 1.0) -> float | None:
     """Decay rate (1/s) of a ``push_m`` payload displacement in the MuJoCo closed loop.
 
     The payload starts ``push_m`` off its formation position along x, the drones hold the
-    formation's references with ``controller``; the rate is the slope of the log of the
+    formation's references with ``controller`` (its delays; an integral loop with
+    ``K_I = ki_per_s K_p``); the rate is the slope of the log of the
     deviation's envelope (``max`` over the future) between 30 % and 0.01 % of the push. None
     when the simulator is unavailable or the run does not complete.
     """
@@ -263,7 +286,7 @@ def simulated_push_decay(system: System, controller, formation, push_m: float = 
     refs = static_hold(sysm, fr.references_m, fr.positions_m, fr.position_m,
                        matrix_to_quat(fr.rotation), fr.thrusts_n, fr.tensions_n)
     try:
-        run = simulate(sysm, refs, SimOptions(hold_s=hold_s),
+        run = simulate(sysm, refs, SimOptions(hold_s=hold_s, ki_per_s=ki_per_s),
                        initial_payload_m=fr.position_m + np.array([push_m, 0.0, 0.0]))
     except (InputError, ValueError):
         return None

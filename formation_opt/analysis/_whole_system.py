@@ -42,12 +42,15 @@ class WaypointStability:
         method decided (a proof of delay independence when no crossing exists); None when the
         margin was not computed.
     n_states : int
-        ``2 (2n + 3 or 2n + 6)``: independent coordinates and their rates.
+        ``2 (2n + 3 or 2n + 6)``: independent coordinates and their rates (plus the 3n
+        integrators of an integral loop).
     rigid : bool
     inertia_assumed : bool
         The payload inertia was not in the file (:data:`lmi._whole_system.DEFAULT_INERTIA_NOTE`).
     equilibrium_residual_n : float
     seconds_root, seconds_margin : float
+    ki_per_s : float or None
+        The integral loop's ``ki`` whose integrators were in the model; None for a PD loop.
     """
 
     success: bool
@@ -64,6 +67,7 @@ class WaypointStability:
     equilibrium_residual_n: float
     seconds_root: float
     seconds_margin: float
+    ki_per_s: float | None = None
 
     def to_json(self) -> dict:
         return {"waypoint": self.waypoint, "success": self.success, "status": self.status,
@@ -78,6 +82,7 @@ class WaypointStability:
                 "n_states": self.n_states, "rigid_payload": self.rigid,
                 "inertia_assumed": self.inertia_assumed,
                 "equilibrium_residual_n": _num(self.equilibrium_residual_n),
+                "integrators": self.ki_per_s is not None, "ki_per_s": self.ki_per_s,
                 "seconds": {"root": self.seconds_root, "margin": self.seconds_margin}}
 
 
@@ -95,7 +100,8 @@ def payload_inertia(system: System):
 
 def whole_system_stability(system: System, *, alpha: float = 1.0, delays_s=None,
                            margins: bool = True, margin_cap_s: float = 30.0,
-                           formations=None, progress: bool = False) -> list[WaypointStability]:
+                           formations=None, progress: bool = False,
+                           ki_per_s: float = 1.0) -> list[WaypointStability]:
     """The whole system about every waypoint's formation.
 
     Parameters
@@ -113,9 +119,13 @@ def whole_system_stability(system: System, *, alpha: float = 1.0, delays_s=None,
     formations : list of FormationResult, optional
         Already solved formations (default: :func:`formation_opt.formation.solve_mission`).
     progress : bool
+    ki_per_s : float
+        ``controller.model: integral``: ``K_I = ki K_p`` (the simulator's ``--ki``); the
+        integrators are states of the linearisation. Ignored for a PD controller.
     """
     from lmi import (
         delay_margin,
+        integral_gains,
         linearise,
         multi_delay_margin,
         multi_delay_roots,
@@ -145,7 +155,7 @@ def whole_system_stability(system: System, *, alpha: float = 1.0, delays_s=None,
             ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
                            system.payload.attachments_m, fr.positions_m, fr.position_m, fr.rotation,
                            fr.tensions_n, c.kp, c.kd, c.kp_coupling, c.kd_coupling, T, inertia=J,
-                           gravity=system.gravity)
+                           gravity=system.gravity, integral_gains=integral_gains(c, ki_per_s))
             roots = multi_delay_roots(ws.A0, ws.As, ws.taus, count=2, N0=4)
             t1 = time.perf_counter()
             dm, cap = None, (margin_cap_s if margins else None)
@@ -166,5 +176,6 @@ def whole_system_stability(system: System, *, alpha: float = 1.0, delays_s=None,
             out.append(WaypointStability(ok, "optimal" if ok else "not_converged", msg, name, r,
                                          bool(r.real < -alpha), dm, cap, ws.dim, ws.rigid,
                                          bool(assumed and ws.rigid), ws.equilibrium_residual_n,
-                                         t1 - t0, t2 - t1))
+                                         t1 - t0, t2 - t1,
+                                         ki_per_s if ws.n_integrators else None))
     return out

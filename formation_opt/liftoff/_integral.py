@@ -174,8 +174,8 @@ def decay_rate_per_s(system: System, feedforward: str = "none", ki_per_s: float 
 def loaded_decay_rate_per_s(system: System, formation, ki_per_s: float = 1.0) -> float:
     """Decay rate of the whole ``integral`` loop holding a formation, 1/s (negative: it grows).
 
-    The whole system (drones, taut cables, payload) linearised about ``formation``
-    (:func:`lmi.linearise`, docs/model.md) with the integrators added: ``Z_i' = E_i = -dq_i``
+    The whole system (drones, taut cables, payload) linearised about ``formation`` with the
+    integrators (:func:`lmi.linearise` with ``integral_gains``, docs/lmi.md): ``Z_i' = E_i``
     at fixed references and ``K_I,i Z_i`` on drone ``i``'s force. At rest with fixed
     references the feed-forward terms vanish, so this holds for every feed-forward; delayed
     neighbour terms are taken without their delay. Returns ``-max Re(eig)`` over the
@@ -191,25 +191,9 @@ def loaded_decay_rate_per_s(system: System, formation, ki_per_s: float = 1.0) ->
     ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
                    system.payload.attachments_m, formation.positions_m, formation.position_m,
                    formation.rotation, formation.tensions_n, c.kp, c.kd, c.kp_coupling,
-                   c.kd_coupling, np.zeros(system.n), inertia=J, gravity=system.gravity)
-    A0 = ws.A0 + sum(ws.As) if ws.As else ws.A0
-    k = A0.shape[0] // 2
-    n, nz = system.n, 3 * system.n
-    N = ws.basis
-    M = np.zeros((N.shape[0], N.shape[0]))
-    for i in range(n):
-        M[3 * i:3 * i + 3, 3 * i:3 * i + 3] = system.masses_kg[i] * np.eye(3)
-    M[nz:nz + 3, nz:nz + 3] = system.payload.mass_kg * np.eye(3)
-    if ws.rigid:
-        R0 = np.asarray(formation.rotation, float)
-        M[nz + 3:, nz + 3:] = R0 @ J @ R0.T
-    KI = np.zeros((nz, nz))
-    for i in range(n):
-        KI[3 * i:3 * i + 3, 3 * i:3 * i + 3] = ki_per_s * c.kp[i]
-    A = np.zeros((nz + 2 * k, nz + 2 * k))
-    A[:nz, nz:nz + k] = -N[:nz]                      # Z' = E = -(drone rows of N z)
-    A[nz:, nz:] = A0
-    A[nz + k:, :nz] = np.linalg.solve(N.T @ M @ N, N[:nz].T @ KI)
+                   c.kd_coupling, np.zeros(system.n), inertia=J, gravity=system.gravity,
+                   integral_gains=ki_per_s * np.asarray(c.kp, float))
+    A = ws.A0 + sum(ws.As) if ws.As else ws.A0
     lam = np.linalg.eigvals(A)
     lam = lam[np.abs(lam) > 1e-6]     # neutral modes the loop does not act on (a bar's roll)
     return float(-lam.real.max()) if lam.size else float("inf")
