@@ -72,7 +72,9 @@ def test_verify_only_appendix_b(tmp_path):
                      "--json", str(out)])
     d = json.loads(out.read_text())
     assert d["user_certificate"]["success"] is False and d["user_certificate"]["p_positive_definite"]
-    assert code == 0  # the solver's own certificate exists in the physical convention
+    # the solver's own certificate exists in the physical convention (success), but the
+    # user's question "is this P a certificate?" is answered no: exit 1 (README, certify)
+    assert d["success"] is True and code == 1
 
 
 @pytest.mark.parametrize("extra,key", [

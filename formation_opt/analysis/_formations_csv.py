@@ -34,7 +34,8 @@ class ReadFormation:
     Attributes
     ----------
     success : bool
-        solve's status was a success and the physics check passed here.
+        solve's status was a success (the physics check then passed here too: a formation
+        that fails it is an InputError).
     message : str
     positions_m, references_m, thrusts_n : ndarray, shape (n, 3)
     tensions_n : ndarray, shape (n,)
@@ -60,7 +61,8 @@ def read_formations(system: System, path: str | Path) -> list[ReadFormation]:
     ------
     InputError
         Missing file or column, a non-numeric value, drones or waypoints that are not the
-        mission's (another mission's output).
+        mission's (another mission's output), a formation solve marked verified that fails the
+        physics check here (force balance, cables, limits, the references of the file's gains).
     """
     import pandas as pd
 
@@ -122,8 +124,10 @@ def read_formations(system: System, path: str | Path) -> list[ReadFormation]:
                              f"{rpy.tolist()} deg is not the mission's: is this the output of "
                              "the same mission?", source=str(p), key=f"waypoint {k}")
         chk = verify_formation(system, w.position_m, w.rotation, q, ten, refs)
-        msg = ("formation read from " + str(p) + ", verified" if chk.success else
-               f"formation read from {p} fails the physics check: {chk.message}")
-        out.append(ReadFormation(bool(chk.success), msg, q, refs, thr, ten,
+        if not chk.success:   # solve said verified: the file was edited or is another run's
+            raise InputError(f"waypoint {k}: the formation fails the physics check here "
+                             f"({chk.message}): edited, or written for other gains?",
+                             source=str(p), key=f"waypoint {k}")
+        out.append(ReadFormation(True, f"formation read from {p}, verified", q, refs, thr, ten,
                                  np.asarray(w.position_m, float), np.asarray(w.rotation, float)))
     return out
