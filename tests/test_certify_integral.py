@@ -10,8 +10,6 @@ import numpy as np
 import pytest
 import yaml
 
-from lmi import integral_delay_matrices, linearise, make_gains, multi_delay_roots
-
 ROOT = Path(__file__).resolve().parents[1]
 G = 9.81
 CH8 = ROOT / "data" / "point_mass_ch8.yaml"
@@ -110,6 +108,8 @@ def test_one_drone_integral_linearisation_hand_derivation():
     (m + m_L) s^3 + kd s^2 + kp s + ki kp = 0; horizontally a pendulum with the integrator,
     state [Z, x, x_L, x', x_L'] built here by hand. lmi.linearise with integral_gains must have
     exactly these 13 eigenvalues."""
+    from lmi import linearise
+
     m, mL, l, ki = 0.67, 0.41, 1.1, 0.8
     kp, kd = np.diag([4.0, 3.0, 5.0]), np.diag([3.0, 2.5, 3.5])
     T = mL * G
@@ -136,6 +136,8 @@ def test_drones_only_integral_roots_hand_derivation():
     s (m s^2 + (kd + kdc) s + kp + kpc -+ (kpc + kdc s) e^(-s h)) + ki kp = 0. At h = 0 the
     rightmost root is the largest of the cubics' roots (np.roots); at h > 0 the root the
     spectral method returns makes one of the characteristic functions vanish."""
+    from lmi import integral_delay_matrices, make_gains, multi_delay_roots
+
     m, kp, kd, kpc, kdc, ki = 0.7, 3.0, 2.0, 0.9, 0.4, 1.5
     g = make_gains(kp, kd, kpc, kdc, delay_s=0.0, masses_kg=[m, m])
     A1, A2 = integral_delay_matrices(g, ki * np.asarray(g.kp))
