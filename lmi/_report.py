@@ -96,8 +96,8 @@ def markdown(c: Certification, plot_name: str | None = None) -> str:
     if c.integral:
         from ._certify import INTEGRAL_NOTE
         r = c.rightmost_integral
-        L.append(f"**Integral controller (ki = {c.ki_per_s:g}/s).** {INTEGRAL_NOTE[0].upper()}"
-                 f"{INTEGRAL_NOTE[1:]}. Drones only with the integrators at h = {c.delay_s:g} s: "
+        L.append(f"**Integral controller (ki = {c.ki_per_s:g}/s).** The "
+                 f"{INTEGRAL_NOTE}. Drones only with the integrators at h = {c.delay_s:g} s: "
                  f"rightmost root {r.real:.6g} +- {abs(r.imag):.6g}i, decay rate "
                  f"{-r.real:.6g} {'>' if r.real < -c.alpha else '<='} alpha = {c.alpha:g}.\n")
     L.append(f"- Convention: {convention_text(c)}.")
@@ -167,7 +167,8 @@ def markdown(c: Certification, plot_name: str | None = None) -> str:
                  f"{'VALID' if u.success else 'NOT valid'}.")
     L.append("")
 
-    L.append("## Exact answer\n")
+    L.append("## Exact answer" + (" (PD part of the integral controller)" if c.integral else "")
+             + "\n")
     r = c.rightmost
     holds = r.real < -c.alpha
     L.append(f"- Rightmost characteristic root at h = {c.delay_s:g} s: {r.real:.6g} "
@@ -184,7 +185,8 @@ def markdown(c: Certification, plot_name: str | None = None) -> str:
         w, hh = c.crossings[0]
         L.append(f"- Exact delay margin: **{c.exact_margin_s:.6g} s** (first crossing at omega = {w:.6g} rad/s).")
     L.append("")
-    L.append("## Margins: how conservative is the LMI\n")
+    L.append("## Margins: how conservative is the LMI"
+             + (" (PD part of the integral controller)" if c.integral else "") + "\n")
     L.append(f"| quantity | LMI ({method_label(c.method, c.order)}) | exact (drones only) |")
     L.append("|---|---|---|")
     ex = "inf (delay independent)" if c.delay_independent else _fmt(c.exact_margin_s, 6)

@@ -94,16 +94,25 @@ def step_metrics(t_s, response, band: float = SETTLE_BAND) -> tuple:
 def formation_for_gains(system, controller, formation):
     """The first waypoint's formation flown with ``controller``.
 
-    ``formation`` (of the file's gains) when ``controller`` is the file's; otherwise re-solved,
-    as the references (eq. 8.2 offsets) follow the gains. None when that solve fails.
+    ``formation`` itself when ``controller`` is the file's; otherwise the *same* formation
+    (drone positions, tensions: the equilibrium does not depend on the gains) with the
+    references of eq. 8.2 for ``controller``
+    (:func:`formation_opt.model.reference_offsets`), re-verified against the physics. So the
+    file's and the tuned gains fly the formation that was analysed, also where equal-cost
+    optimal formations exist. None when that check fails.
     """
     if controller is system.controller:
         return formation
-    from formation_opt.formation import solve_mission
+    from formation_opt.formation import verify_formation
+    from formation_opt.model import attachment_points, cable_forces, reference_offsets
 
     sysm = replace(system, controller=controller)
-    fr = solve_mission(replace(sysm, waypoints=sysm.waypoints[:1])).formations[0]
-    return fr if fr.success else None
+    pts = attachment_points(sysm, formation.position_m, formation.rotation)
+    f = cable_forces(sysm, formation.positions_m, formation.tensions_n, pts)
+    qref = np.asarray(formation.positions_m, float) - reference_offsets(controller, f)
+    chk = verify_formation(sysm, formation.position_m, formation.rotation, formation.positions_m,
+                           formation.tensions_n, qref)
+    return replace(formation, references_m=qref) if chk.success else None
 
 
 def simulated_step(system, controller, formation, step_m: float = 0.05, axis: int = 0,

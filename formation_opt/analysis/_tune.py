@@ -229,7 +229,7 @@ def tune(system: System, *, delay_s: float | None = None, objective: str = "deca
             res.simulated_decay_seed = simulated_push_decay(system, c0, formations[0],
                                                             ki_per_s=ki)
             res.step_seed = simulated_step(system, c0, formations[0], step_m=step_m, ki_per_s=ki)
-            f_tuned = formation_for_gains(system, c, formations[0])  # one solve for both runs
+            f_tuned = formation_for_gains(system, c, formations[0])  # the same formation
             if f_tuned is not None:
                 sys_tuned = replace(system, controller=c)
                 res.simulated_decay_tuned = simulated_push_decay(sys_tuned, c, f_tuned,
