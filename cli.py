@@ -143,7 +143,7 @@ def _add_certify(sub) -> None:
                    help="skip the whole-system analysis (drones + cables + payload per waypoint)")
     p.add_argument("--formations", default=None, metavar="OUTDIR",
                    help="analyse the formations a solve wrote (OUTDIR or OUTDIR/formations.csv; "
-                        "re-verified) instead of solving the waypoints again (seed 0)")
+                        "re-verified) instead of solving the waypoints again (random seed 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or terminal summary")
     p.set_defaults(func=_run("formation_opt.analysis._cli", "run_certify"))
 
@@ -166,7 +166,7 @@ def _add_tune(sub) -> None:
                         "coupling (K_p_ij, K_d_ij only); the others keep the file's values")
     p.add_argument("--formations", default=None, metavar="OUTDIR",
                    help="linearise about the formations a solve wrote (OUTDIR or "
-                        "OUTDIR/formations.csv; re-verified) instead of solving again (seed 0)")
+                        "OUTDIR/formations.csv; re-verified) instead of solving again (random seed 0)")
     p.add_argument("--out", default=None, help="write the controller section YAML here")
     p.add_argument("--report", default=None, help="write a Markdown report here")
     p.add_argument("--quiet", action="store_true")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-SOLVED_HERE = ("solved here with the default solver options (seed 0, as `formation-opt solve` "
+SOLVED_HERE = ("solved here with the default solver options (random seed 0, as `formation-opt solve` "
                "without --seed); where equal-cost optimal formations exist (a point-mass "
                "payload's circle) the whole-system numbers are this formation's: "
                "--formations OUTDIR analyses the ones a solve wrote")
