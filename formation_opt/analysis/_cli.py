@@ -57,6 +57,9 @@ def run_certify(args) -> int:
     return run(args, whole_system=partial(_whole_system, formations_path=path))
 
 
+SLOW_DECAY_PER_S = 0.5   # the 8 s push run resolves decay rates above about this
+
+
 def run_tune(args) -> int:
     """``formation-opt tune``: 0 when certified gains better than the file's were found, else 1."""
     import sys
@@ -118,8 +121,11 @@ def run_tune(args) -> int:
         print(f"  condition 7.16 min eig: file {s['condition_716_min_eig']:.4g} -> tuned "
               f"{t['condition_716_min_eig']:.4g}")
         if res.simulated_decay_seed is not None and res.simulated_decay_tuned is not None:
+            slow = min(s["decay_rate"], t["decay_rate"]) < SLOW_DECAY_PER_S
             print(f"  simulated payload-push decay (MuJoCo, {at}): file "
-                  f"{res.simulated_decay_seed:.4g} -> tuned {res.simulated_decay_tuned:.4g} 1/s")
+                  f"{res.simulated_decay_seed:.4g} -> tuned {res.simulated_decay_tuned:.4g} 1/s"
+                  + (f" (an 8 s run: it cannot resolve modes slower than ~{SLOW_DECAY_PER_S:g}/s;"
+                     " the exact roots are the reference)" if slow else ""))
         if res.step_seed is not None and res.step_tuned is not None:
             a, b = res.step_seed, res.step_tuned
             print(f"  simulated {100 * a.step_m:g} cm step of the payload reference (MuJoCo, {at}): "
