@@ -1,8 +1,9 @@
 """Cheap necessary conditions for a formation to exist, checked before any solve.
 
 Each failed condition names the binding constraint, so an infeasible request (a payload too
-heavy, cables too short for the safe distance, an altitude window the cables cannot reach) is
-diagnosed without running IPOPT.
+heavy, cables too short for the safe distance, an altitude window the cables cannot reach, a
+team too crowded for its cables (``_packing``), a payload the tilted cables cannot hold
+(``_tilt``)) is diagnosed without running IPOPT.
 """
 
 from __future__ import annotations
@@ -10,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import System, attachment_points
+from ._packing import packing_condition
 from ._problem import FormationProblem
+from ._tilt import tilt_condition
 
 
 def necessary_conditions(system: System, position_m, rotation,
@@ -57,6 +60,10 @@ def necessary_conditions(system: System, position_m, rotation,
         out.append(f"thrust limits: the drones can lift at most {lift:.3f} N in total{within} but "
                    f"drones and payload weigh {total:.3f} N (payload too heavy by "
                    f"{(total - lift) / s.gravity:.3f} kg)")
+    elif motion is None:
+        tilted = tilt_condition(s, Rm)
+        if tilted:
+            out.append(tilted)
     # ||q_i - q_j|| <= ||p_i - p_j|| + l_i + l_j
     r = s.payload.attachments_m
     L = s.cable_lengths_m
@@ -111,4 +118,8 @@ def necessary_conditions(system: System, position_m, rotation,
             i, j = int(np.argmax(lo_reach)), int(np.argmin(hi_reach))
             out.append(f"equal altitude: no common altitude is reachable ({names[j]} reaches at "
                        f"most {hi_reach[j]:.3f} m, {names[i]} at least {lo_reach[i]:.3f} m)")
+    if not out:   # (the costliest check, and less specific than any of the above)
+        packed = packing_condition(s, pos, Rm)
+        if packed:
+            out.append(packed)
     return out
