@@ -78,7 +78,9 @@ class WholeSystem:
     equilibrium_residual_n : float
         ``|F0 + C^T lambda0|`` of the payload rows (N): the formation's force balance.
     n_integrators : int
-        3n with integral action (the first 3n states are ``Z``), else 0.
+        With integral action, the integrator states that act on the motion (the first states,
+        ``W = Q^T Z``: min(3n, m) for a team whose drone rows of ``basis`` have full rank; the
+        rest of ``Z``, taken up by the cable tensions, is left out), else 0.
     """
 
     A0: np.ndarray
@@ -217,12 +219,21 @@ def linearise(masses_kg, cable_lengths_m, payload_mass_kg, attachments_m, positi
     for i, Ki in enumerate(np.asarray(integral_gains, float)):
         KI[3 * i:3 * i + 3, 3 * i:3 * i + 3] = Ki
     Nq = N[:L]
-    big = np.zeros((L + 2 * k, L + 2 * k))
-    big[:L, L:L + k] = -Nq                            # Z' = E = -(drone rows of N z)
-    big[L:, L:] = A0
-    big[L + k:, :L] = Minv @ (Nq.T @ KI)              # + N_q^T K_I Z on the drone rows
-    pad = [np.pad(A, ((L, 0), (L, 0))) for A in As]
-    return WholeSystem(big, pad, taus, N, rigid, resid, L)
+    # The integrators Z (3n) act on the motion only through N_q^T K_I Z: the part of Z in the
+    # null space of N_q^T K_I (integrator forces the cable tensions take up, n - 3 of them for
+    # a point mass, n - 6 for a rigid payload) never moves anything and would be an exact
+    # eigenvalue 0. The minimal realisation keeps W = Q^T Z, Q an orthonormal basis of the
+    # range of K_I^T N_q: W' = -Q^T N_q z and N_q^T K_I Z = (N_q^T K_I Q) W exactly.
+    Q = sla.orth(KI.T @ Nq)
+    r_int = Q.shape[1]
+    if r_int == 0:                                    # (no integral action at all)
+        return WholeSystem(A0, As, taus, N, rigid, resid)
+    big = np.zeros((r_int + 2 * k, r_int + 2 * k))
+    big[:r_int, r_int:r_int + k] = -Q.T @ Nq          # W' = -Q^T (drone rows of N z)
+    big[r_int:, r_int:] = A0
+    big[r_int + k:, :r_int] = Minv @ (Nq.T @ KI @ Q)  # + N_q^T K_I Q W on the drone rows
+    pad = [np.pad(A, ((r_int, 0), (r_int, 0))) for A in As]
+    return WholeSystem(big, pad, taus, N, rigid, resid, r_int)
 
 
 def integral_gains(controller, ki_per_s: float | None) -> np.ndarray | None:

@@ -220,3 +220,35 @@ def test_tune_simulates_at_the_analysed_delay():
     assert re == pytest.approx(-0.92, abs=0.01)
     assert res.simulated_decay_seed == pytest.approx(re, rel=0.08)
     assert res.simulated_delay_s == [0.4, 0.4, 0.4]
+
+
+def test_integral_team_larger_than_the_payloads_freedoms(tmp_path):
+    """Four drones on a point mass (n > 3): the integrators of one tension split move nothing
+    (the cables take the force up), which made an exact eigenvalue 0 and every such team "not
+    certified", whatever its gains. The motion's rightmost root must be the spring model's
+    (its tension-split modes, near zero with stiff elastic cables, are not motion and are
+    left out there too: |s| < 1e-3)."""
+    from conftest import ring_team_data
+
+    data = ring_team_data(4, radius_m=0.0)
+    data["constraints"]["safe_distance"] = 0.6
+    data["controller"] = {"model": "integral", "kp": [6.0, 6.0, 8.0], "kd": [4.0, 4.0, 5.0],
+                          "delay": 0.0}
+    data["mission"] = {"waypoints": [{"t": 0.0, "position": [0.0, 0.0, 1.2]}]}
+    f = tmp_path / "pm4_integral.yaml"
+    f.write_text(yaml.safe_dump(data))
+    r = _cli("solve", f, "-o", tmp_path / "out", "--quiet", "--no-trajectory")
+    assert r.returncode == 0, r.stderr
+    system, c = _gains_of(f)
+    q, T, qL = _read_csv_formation(tmp_path / "out", system)
+    assert (T > 1e-3).all()                               # every cable carries load
+    ev = spring_model_roots(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
+                            qL, q, T, c.kp, c.kd, c.kp_coupling, c.kd_coupling, KI=1.0 * c.kp)
+    motion = ev[np.abs(ev) > 1e-3]
+    assert len(ev) - len(motion) == 1                     # the premise: one tension-split mode
+    js = tmp_path / "c.json"
+    r = _cli("certify", f, "--no-sweep", "--alpha", "0.01", "--formations", tmp_path / "out",
+             "--json", js)
+    w = json.loads(js.read_text())["whole_system"][0]
+    assert w["rightmost_root_real"] == pytest.approx(motion.real.max(), rel=1e-3)
+    assert w["rightmost_root_real"] < -0.01 and r.returncode == 0, r.stdout + r.stderr
