@@ -247,7 +247,7 @@ def _simulate(system, out: OutputSet, traj_report, plot: bool) -> dict:
 
 def _export_request(args: argparse.Namespace, system):
     """``--export`` formats and the mission's ``export:`` options, or None (validated early)."""
-    from .export import check_crazyswarm_names, parse_export, parse_formats
+    from .export import check_export_names, parse_export, parse_formats
 
     opts = parse_export(system.extra.get("export"), system.source, system.names)
     if not getattr(args, "export", None):
@@ -255,7 +255,7 @@ def _export_request(args: argparse.Namespace, system):
     if args.no_trajectory:
         raise InputError("--export needs the trajectory (drop --no-trajectory)", key="--export")
     fmts = parse_formats(args.export, "--export")
-    check_crazyswarm_names(fmts, system.names, system.source)   # (before solving)
+    check_export_names(fmts, system.names, system.source)   # (before solving)
     return fmts, opts
 
 

@@ -528,12 +528,14 @@ def _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, use
             bar = Progress("certify: exact rightmost roots (curve)", len(hs), enabled=progress,
                            unit="delays") if progress else None
             re = []
-            for x in hs:
-                re.append(_exact(dec, float(x), hints, tol=1e-6)[0].real)
+            try:
+                for x in hs:
+                    re.append(_exact(dec, float(x), hints, tol=1e-6)[0].real)
+                    if bar is not None:
+                        bar.update(1)
+            finally:
                 if bar is not None:
-                    bar.update(1)
-            if bar is not None:
-                bar.close()
+                    bar.close()
             cert.exact_alpha_margin_s = _alpha_limit_on_grid(dec, alpha, hs, re)
         cert.curve = {"delay_s": hs.tolist(), "rightmost_real": re}
         secs["curve"] = time.perf_counter() - t4

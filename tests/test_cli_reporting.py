@@ -132,3 +132,24 @@ def test_progress_says_it_is_still_working_during_a_long_item():
     quiet = io.StringIO()
     with Progress("x", 8, stream=quiet, enabled=False, heartbeat_s=0.05) as p:
         assert p._beat is None
+
+
+def test_a_progress_never_closed_is_collected_and_its_heartbeat_stops():
+    """The heartbeat thread held the Progress through a bound method: one left unclosed (an
+    exception past its loop) printed "still working" every 30 s for the rest of the process."""
+    import gc
+    import io
+    import time
+
+    from formation_opt.core import Progress
+
+    log = io.StringIO()
+    p = Progress("certify: curve", 11, stream=log, unit="delays", heartbeat_s=0.05)
+    p.update(1)
+    beat = p._beat
+    del p
+    gc.collect()
+    t_end = time.monotonic() + 20.0
+    while beat.is_alive() and time.monotonic() < t_end:
+        time.sleep(0.05)
+    assert not beat.is_alive()

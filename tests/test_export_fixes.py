@@ -317,3 +317,21 @@ def test_report_hints_are_quoted(tmp_path):
     assert shlex.split(play) == [str(out / "ros2bag")]
     fly = next(x for x in text.splitlines() if "python3" in x).split("python3 ")[1]
     assert shlex.split(fly) == [str(out / "fly_crazyswarm2.py")]
+
+
+@pytest.mark.parametrize("names, clash", [(["cf-1", "cf_1", "cf3"], "'cf-1' and 'cf_1'"),
+                                          (["cf1", "formation", "cf3"], "'formation'")])
+def test_ros2bag_refuses_names_that_share_a_topic(tmp_path, capsys, names, clash):
+    """cf-1 and cf_1 both become /cf_1/trajectory, a drone named formation publishes on the
+    whole formation's topic: rosbags refused the second connection with a traceback after the
+    solve. Now refused before solving, nothing written."""
+    d = yaml.safe_load(open(DATA / "crazyflie_3.yaml"))
+    for dr, name in zip(d["drones"], names):
+        dr["name"] = name
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(d))
+    out = tmp_path / "o"
+    assert cli.main(["solve", str(f), "-o", str(out), "--quiet", "--no-plot",
+                     "--export", "ros2bag"]) == 2
+    assert clash in capsys.readouterr().err
+    assert not out.exists()

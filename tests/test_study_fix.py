@@ -181,3 +181,21 @@ def test_losing_the_scheduler_is_an_input_error_not_a_traceback():
         assert backend.client.status == "closed"
     finally:
         cluster.close()
+
+
+def _no_permission(path):
+    raise PermissionError(f"[Errno 13] Permission denied: {path!r}")
+
+
+def test_a_tasks_own_os_error_is_not_reported_as_a_lost_scheduler():
+    """A task that fails with an OSError of its own (a worker cannot write a file) must surface
+    as that error, not as "lost the Dask scheduler ... run the same command again"."""
+    distributed = pytest.importorskip("distributed")
+    from formation_opt.study import DaskBackend
+
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        with DaskBackend(scheduler=cluster.scheduler_address) as backend:
+            with pytest.raises(PermissionError, match="Permission denied"):
+                list(backend.run(_no_permission, [("/x",)]))

@@ -17,15 +17,45 @@ Every command that can run for more than a few seconds reports through :class:`P
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
+import weakref
 from typing import TextIO
 
 LINE_EVERY_S = 10.0       # plain progress lines in a log, at most this often
 ESTIMATE_AFTER_S = 3.0    # measure this long before estimating
 ANNOUNCE_OVER_S = 60.0    # print the estimate when the work will take longer than this
 HEARTBEAT_S = 30.0        # nothing finished for this long: a line saying the work goes on
+
+# Held while a heartbeat prints. A fork (the formation solver's process pool, the background
+# figure writer) waits for it, so a child never inherits the stream or tqdm lock of a heartbeat
+# caught mid-print (a child that wrote to stderr would have hung on it).
+_PRINTING = threading.Lock()
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_PRINTING.acquire, after_in_parent=_PRINTING.release,
+                        after_in_child=_PRINTING.release)
+
+
+def _heartbeat(ref, stop: threading.Event) -> None:
+    """The heartbeat thread of a :class:`Progress` (``ref`` a weak reference to it): until
+    ``stop`` is set or the Progress is gone. It keeps its own clock (``time.monotonic``), so it
+    never moves the counters' (``perf_counter``)."""
+    last_line = time.monotonic()
+    while True:
+        p = ref()
+        if p is None:
+            return
+        wait = min(1.0, p.heartbeat_s)
+        del p
+        if stop.wait(wait):
+            return
+        p = ref()
+        if p is None:
+            return
+        last_line = p._beat_once(last_line)
+        del p
 
 
 def format_duration(seconds: float) -> str:
@@ -96,27 +126,28 @@ class Progress:
         self._stop = threading.Event()
         self._beat = None
         if enabled and self.heartbeat_s > 0:
-            self._beat = threading.Thread(target=self._heartbeat, daemon=True,
-                                          name=f"progress heartbeat ({desc})")
+            # the thread holds only a weak reference: a Progress that is never closed (an
+            # exception past its loop) is still collected, and its heartbeat then stops
+            self._beat = threading.Thread(target=_heartbeat, args=(weakref.ref(self), self._stop),
+                                          daemon=True, name=f"progress heartbeat ({desc})")
             self._beat.start()
 
-    def _heartbeat(self) -> None:
-        """Runs in its own thread until :meth:`close`: a terminal bar's clock ticks every
-        second, a log gets a line once nothing has finished for ``heartbeat_s``. It keeps its
-        own clock (``time.monotonic``), so it never moves the counters' (``perf_counter``)."""
-        last_line = time.monotonic()
-        while not self._stop.wait(min(1.0, self.heartbeat_s)):
+    def _beat_once(self, last_line: float) -> float:
+        """One heartbeat: a terminal bar's clock ticks; a log gets a line once nothing has
+        finished for ``heartbeat_s``. Returns when the last line was printed."""
+        with _PRINTING:            # (a fork waits for it: no child inherits a held stream lock)
             bar = self._bar
             if bar is not None:
                 bar.refresh()
-                continue
+                return last_line
             now = time.monotonic()
             idle = now - self._last_item
             if idle >= self.heartbeat_s and now - last_line >= self.heartbeat_s:
-                last_line = now
                 note(f"{self.desc}: {self._count()}, {format_duration(now - self._t0_mono)}, "
                      f"still working: nothing finished for {format_duration(idle)}",
                      self.stream)
+                return now
+        return last_line
 
     def _count(self) -> str:
         count = f"{self.done}/{self.total} {self.unit}" if self.total else f"{self.done} {self.unit}"

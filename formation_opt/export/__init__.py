@@ -25,7 +25,7 @@ from ._config import (
     MAX_ORIGIN_M,
     ExportOptions,
     bad_ros_names,
-    check_crazyswarm_names,
+    check_export_names,
     parse_export,
     parse_formats,
     parse_origin_args,
@@ -177,7 +177,7 @@ def export_run(outdir: str | Path, formats, *, options: ExportOptions | None = N
     t0 = time.perf_counter()
     fmts = parse_formats(formats)
     run = read_run(outdir)
-    check_crazyswarm_names(fmts, run.names, run.mission)
+    check_export_names(fmts, run.names, run.mission)
     opts = options if options is not None else export_options_for(run, mission)
     names = _file_names(run.names)
     dest = Path(dest) if dest is not None else run.outdir
@@ -244,7 +244,7 @@ def export_outputs(outdir: str | Path) -> list[Path]:
 
 
 __all__ = [
-    "FORMATS", "MAX_ORIGIN_M", "bad_ros_names", "check_crazyswarm_names", "ExportOptions", "ExportResult", "export_run", "export_outputs",
+    "FORMATS", "MAX_ORIGIN_M", "bad_ros_names", "check_export_names", "ExportOptions", "ExportResult", "export_run", "export_outputs",
     "export_options_for", "check_same_team", "parse_export", "parse_formats", "parse_origin_args", "read_run", "Run",
     "PX4_COLUMNS", "enu_to_ned_position", "enu_to_ned_vector", "enu_to_ned_yaw", "wrap_pi",
     "controller_warning", "reference_offsets", "MAX_PIECES", "Part", "split", "window", "report_lines",

@@ -17,7 +17,7 @@ from ..model import example_path
 from . import (
     BAG_DIR,
     PX4_DIR,
-    check_crazyswarm_names,
+    check_export_names,
     export_options_for,
     export_run,
     parse_formats,
@@ -44,7 +44,7 @@ def run_export(args: argparse.Namespace) -> int:
     fmts = parse_formats(args.format)
     outdir = Path(args.outdir)
     run = read_run(outdir)                       # refused before anything is locked or written
-    check_crazyswarm_names(fmts, run.names, run.mission)
+    check_export_names(fmts, run.names, run.mission)
     opts = export_options_for(run, args.mission and example_path(args.mission, quiet=args.quiet,
                                                                  command="export"))
     origins = parse_origin_args(args.origin, run.names)

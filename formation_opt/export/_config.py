@@ -51,14 +51,20 @@ def bad_ros_names(names: list[str]) -> list[str]:
     return [str(n) for n in names if not ROS_TOKEN.fullmatch(str(n))]
 
 
-def check_crazyswarm_names(formats, names: list[str], source: str | None = None) -> None:
-    """Refuse drone names Crazyswarm2 cannot use when ``crazyswarm`` is among ``formats``.
+def check_export_names(formats, names: list[str], source: str | None = None) -> None:
+    """Refuse drone names the chosen ``formats`` cannot carry: names Crazyswarm2 cannot use
+    (``crazyswarm``), names that map to one ROS 2 bag topic (``ros2bag``: ``cf-1`` and
+    ``cf_1``, or a drone named ``formation``).
 
     Raises
     ------
     InputError
         Naming the drones and the rule.
     """
+    if "ros2bag" in formats:
+        from ._ros2bag import check_distinct_topics
+
+        check_distinct_topics(names, source)
     if "crazyswarm" not in formats:
         return
     bad = bad_ros_names(names)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import InputError
 from ._run import Run, yaw_derivatives
 
 MSGTYPE = "trajectory_msgs/msg/MultiDOFJointTrajectory"
@@ -101,6 +102,7 @@ def export_ros2bag(run: Run, bag_dir: Path, frame_id: str = "world") -> tuple[li
     from rosbags.rosbag2 import Writer
     from rosbags.typesys import Stores, get_typestore
 
+    check_distinct_topics(run.names, run.mission)
     ts = get_typestore(Stores.ROS2_HUMBLE)
     bag_dir = Path(bag_dir)
     bag_dir.parent.mkdir(parents=True, exist_ok=True)
@@ -131,3 +133,21 @@ def export_ros2bag(run: Run, bag_dir: Path, frame_id: str = "world") -> tuple[li
     finally:
         shutil.rmtree(tmp_root, ignore_errors=True)
     return sorted(p for p in bag_dir.iterdir() if p.is_file()), topics
+
+
+def check_distinct_topics(names, source=None) -> None:
+    """Refuse drone names that map to one topic (``cf-1`` and ``cf_1``, or a drone whose topic
+    is the combined one): the bag would mix their trajectories (rosbags refused the second
+    connection with a traceback)."""
+    seen: dict[str, str] = {}
+    for name in names:
+        topic = topic_name(name)
+        if topic == COMBINED_TOPIC:
+            raise InputError(f"drone {name!r} would publish on {topic}, the topic of the whole "
+                             "formation: rename it", source=source, key="drones")
+        if topic in seen:
+            raise InputError(f"drones {seen[topic]!r} and {name!r} both map to {topic} (ROS 2 "
+                             "names allow letters, digits and underscores only): rename one",
+                             source=source, key="drones")
+        seen[topic] = name
+

@@ -34,9 +34,10 @@ _CELLS = 160            # grid cells per side of the column integration
 
 def packing_radii_m(system: System) -> np.ndarray:
     """Radii ``r_i = min_{j != i} d_ij / 2`` of pairwise disjoint balls around the drones, (n,)."""
-    d = np.array(system.constraints.safe_distance_m, float)
+    d = np.triu(np.array(system.constraints.safe_distance_m, float), 1)
     if system.n < 2:
         return np.zeros(system.n)
+    d = d + d.T                   # (the upper triangle, as the verifier reads it)
     np.fill_diagonal(d, np.inf)
     return np.maximum(d.min(axis=1) - _LENGTH_TOL_M, 0.0) / 2.0
 
@@ -189,7 +190,7 @@ def packing_volumes(system: System, position_m, rotation, scale: float = 1.0,
     one = _ball_slab_m3(R, p[:, 2], lo, hi) - _ball_slab_m3(rho, p[:, 2], lo, hi)
     if fast and need <= float(one.max()):
         return need, float("inf")
-    if np.ptp(p, axis=0).max() <= _LENGTH_TOL_M:
+    if float(np.linalg.norm(p - p[0], axis=1).max()) <= _LENGTH_TOL_M:
         # one attachment point (a point-mass payload): concentric shells, the union exactly
         return need, _concentric_m3(R + _LENGTH_TOL_M, np.maximum(rho - _LENGTH_TOL_M, 0.0),
                                     p[0, 2], lo, hi)

@@ -160,6 +160,8 @@ class DaskBackend:
                 try:
                     result = fut.result()
                 except (CancelledError, OSError) as exc:   # (CommClosedError is an OSError)
+                    if fut.status == "error":   # the task's own exception (a PermissionError
+                        raise                   # of a worker's file): unchanged
                     where = self._info.get("scheduler") or "the scheduler"
                     raise InputError(f"lost the Dask scheduler at {where} ({exc}); the tasks "
                                      "finished so far are kept: run the same command again to "
