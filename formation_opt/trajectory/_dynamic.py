@@ -22,10 +22,11 @@ of :mod:`._build` is followed, once the segment durations are final, by:
    neighbour terms), and each segment's reference is refitted with the same degree-7 pieces.
    Where the drones' motion is smooth through the waypoints (:func:`_steps_allowed` false:
    the default ``min_pop`` law, or no feed-forward) the references of all segments and the
-   settling tail are smoothed and fitted as one series in mission time (:func:`_joined`), so
-   the pieces are C3 across the waypoints; fitted per segment, their acceleration had stepped
-   by up to 1 m/s^2 at every waypoint (and the positions by 55 um, the offsets being
-   smoothed up to each segment's ends). Otherwise each segment is fitted on its own.
+   settling tail are smoothed and fitted as one series in mission time
+   (:func:`._dynamic_fit._joined`), so the pieces are C3 across the waypoints; fitted per
+   segment, their acceleration had stepped by up to 1 m/s^2 at every waypoint (and the
+   positions by 55 um, the offsets being smoothed up to each segment's ends). Otherwise each
+   segment is fitted on its own (:func:`._dynamic_fit._per_segment`).
 """
 
 from __future__ import annotations
@@ -34,11 +35,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import make_interp_spline, make_lsq_spline
+from scipy.interpolate import make_interp_spline
 
 from ..core import InputError
 from ..formation import FormationResult, FormationSolver, Motion, inertial_moment, payload_inertia
 from ..model import E_Z, System, stiffness_matrix
+from ._dynamic_fit import _joined, _lsq_spline, _per_segment
 from ._kinks import formation_forces, point_errors
 from ._polynomial import REST_ORDER, PosePath, compose_law, law_derivatives, spline_in_s
 from ._references import feedforward_of, largest_step_s, reference_errors
@@ -53,7 +55,6 @@ REFINE_DEPTH = 3        # bisections where the spline between formations leaves 
 DISTANCE_REFINE_M = 5e-4  # ... by more than this below the safe distance (or half distance_tol)
 SETTLE_MAX_S = 8.0      # s; longest settling after the last waypoint
 SETTLE_TOL_M = 2e-5     # settled: reference within this of eq. 8.2 (m) and moving slower (m/s)
-KNOT_S = 0.2            # s; knot spacing of the least-squares spline through the references
 MIN_POINTS = 6          # fewest dynamic formations per segment (half the continuation's
                         # intermediate points: the smooth motion needs only a low-degree fit)
 ACCEL_DEGREE = 7        # polynomial (in tau) through the formation path for the drone accelerations
@@ -475,108 +476,6 @@ def apply_dynamic(system: System, solver: FormationSolver, fits: list, opts,
             "max_reference_shift_m": float(np.abs(E - _static_E(system, fc)).max()),
             "inertia_kgm2": None if settings.inertia_kgm2 is None else settings.inertia_kgm2.tolist()}
 
-
-def _per_segment(system, fits, yaws, shape, settings, seg, tau, q, E, smooth, fit_fn, opts,
-                 min_pieces) -> None:
-    """Each segment's reference smoothed and fitted on its own (where a drone's acceleration
-    may step at a waypoint, :func:`_steps_allowed`): the waypoints' positions exactly."""
-    ref = q + E
-    for k, f in enumerate(fits):
-        m = seg == k
-        tk = tau[m]
-        if smooth:
-            from scipy.ndimage import gaussian_filter1d  # lazy: 50 ms of import for one path
-
-            h = f.T * (tk[1] - tk[0])
-            ref[m] = q[m] + gaussian_filter1d(E[m], settings.smoothing_s / h, axis=0,
-                                              mode="nearest")
-        spl = _lsq_spline(tk, ref[m], f.T)
-        old = f
-
-        def derivs(tt, spl=spl, old=old, ends=(ref[m][0], ref[m][-1])):
-            yaw = compose_law(old.ref_spl, law_derivatives(shape, tt))[..., 3:]
-            pos = np.stack([spl(tt, j) for j in range(4)])
-            pos[0][tt <= 0.0], pos[0][tt >= 1.0] = ends    # the waypoints exactly
-            return np.concatenate([pos, yaw], axis=-1)
-
-        new = fit_fn(system, f.path, yaws[k], f.t_start, f.T0, opts, min_pieces=min_pieces,
-                     derivs=derivs)
-        f.poly, f.fit_error = new.poly, new.fit_error
-
-
-def _joined(system, fits, yaws, shape, settings, t, seg, tau, q, E, N, k_end, step, smooth,
-            fit_fn, opts, min_pieces):
-    """The references of every segment and the settling tail as one series in mission time:
-    the grid's duplicate waypoint samples dropped (the drones' motion is smooth there), the
-    offsets smoothed along the whole series, one least-squares quintic spline with a knot at
-    every waypoint (C4 there). Each segment's pieces take its values and derivatives; at the
-    waypoints the positions are the smoothed samples, the same on both sides. Returns the
-    settling pieces (or None)."""
-    first = np.concatenate([[True], seg[1:] != seg[:-1]])
-    keep = np.flatnonzero(~first | (np.arange(len(seg)) == 0))
-    idx = np.concatenate([keep, np.arange(N, N + k_end)])
-    tg, Eg = t[idx], E[idx].copy()
-    qg = np.concatenate([q[keep], np.repeat(q[N - 1:N], k_end, axis=0)])
-    if smooth:
-        from scipy.ndimage import gaussian_filter1d  # lazy: 50 ms of import for one path
-
-        Eg = gaussian_filter1d(Eg, settings.smoothing_s / step, axis=0, mode="nearest")
-    ref = qg + Eg
-    bounds = [f.t_start for f in fits] + [fits[-1].t_start + fits[-1].T]
-    knots = [np.linspace(a, b, max(1, round((b - a) / KNOT_S)) + 1)[:-1]
-             for a, b in zip(bounds[:-1], bounds[1:])]
-    if k_end:
-        knots.append(np.linspace(bounds[-1], tg[-1], max(1, round((tg[-1] - bounds[-1]) / KNOT_S))
-                                 + 1)[:-1])
-    inner = np.concatenate(knots)[1:]
-    kk = 5
-    if len(tg) < 2 * (len(inner) + kk + 1):
-        spl = make_interp_spline(tg, ref, k=min(kk, len(tg) - 1))
-    else:
-        spl = make_lsq_spline(tg, ref, np.concatenate([[tg[0]] * (kk + 1), inner,
-                                                       [tg[-1]] * (kk + 1)]), k=kk)
-    at = {round(b, 9): ref[int(np.argmin(np.abs(tg - b)))] for b in bounds}   # waypoints
-
-    def value(tm, j):
-        v = spl(tm, j)
-        if j == 0:
-            for b, r in at.items():
-                v[np.abs(tm - b) <= 1e-9] = r
-        return v
-
-    for k, f in enumerate(fits):
-        old = f
-
-        def derivs(tt, old=old):
-            yaw = compose_law(old.ref_spl, law_derivatives(shape, tt))[..., 3:]
-            tm = np.where(tt <= 0.0, old.t_start, np.where(tt >= 1.0, old.t_start + old.T,
-                                                           old.t_start + old.T * tt))
-            pos = np.stack([value(tm, j) * old.T ** j for j in range(4)])
-            return np.concatenate([pos, yaw], axis=-1)
-
-        new = fit_fn(system, f.path, yaws[k], f.t_start, f.T0, opts, min_pieces=min_pieces,
-                     derivs=derivs)
-        f.poly, f.fit_error = new.poly, new.fit_error
-    if not k_end:
-        return None
-    tt = np.concatenate([[0.0], step * np.arange(1, k_end + 1)])
-    t_last = bounds[-1]
-    return settle_pieces(tt, ref[len(keep) - 1:], fits[-1], yaws[-1], shape, system.n,
-                         lambda _t, _y, _T: (lambda x, j=0: value(t_last + x, j)))
-
-
-def _lsq_spline(tau: np.ndarray, y: np.ndarray, T: float):
-    """Least-squares quintic spline in ``tau`` through the reference samples ``y`` (N, ...),
-    knots every :data:`KNOT_S` seconds: the pieces take its derivatives up to the jerk at their
-    knots, and those of an interpolating spline through thousands of samples amplify the
-    grid-level roughness of the inverted law (first-order hold) without bound."""
-    k = 5
-    m = max(1, round(T / KNOT_S))
-    if len(tau) < 2 * (m + k):
-        return make_interp_spline(tau, y, k=min(k, len(tau) - 1))
-    inner = np.linspace(tau[0], tau[-1], m + 1)[1:-1]
-    knots = np.concatenate([[tau[0]] * (k + 1), inner, [tau[-1]] * (k + 1)])
-    return make_lsq_spline(tau, y, knots, k=k)
 
 
 def _static_E(system: System, f: np.ndarray) -> np.ndarray:
