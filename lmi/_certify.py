@@ -26,12 +26,20 @@ from ._bessel_legendre import (
     sweep_solver_mode,
 )
 from ._condition import Condition716, condition_716
-from ._exact import characteristic_roots, delay_margin
+from ._exact import delay_margin
+from ._exact_limits import (
+    EXACT_ALPHA_CAP,
+    _alpha_limit_on_grid,
+    _exact,
+    _exact_blocks,
+    exact_alpha_margin,
+)
 from ._matrices import PHYSICAL, UNIT_MASS, Gains
 from ._solve import BlockLmiResult, LmiProblem, lmi_delay_margin, lmi_max_alpha
 from ._structure import Decomposition, decompose
 from ._theorem4 import CertificateCheck, verify_certificate
 from ._threads import single_blas_thread
+from ._verdict import _set_integral, _verdict
 
 INTEGRAL_NOTE = ("controller.model integral: condition 7.16, the delay LMIs, their margins and "
                  "the drones-only exact roots without integrators are derived for the PD law 7.8 "
@@ -258,59 +266,6 @@ class Certification:
         return out
 
 
-def _exact_blocks(dec: Decomposition, h: float, hints: dict | None = None,
-                  tol: float = 1e-9) -> list:
-    """Each block's :class:`~lmi.Roots` (rightmost root) at delay ``h``; ``hints`` carries each
-    block's last Chebyshev degree; ``tol`` the relative agreement of two successive degrees
-    (1e-6 is ample for the plot: the roots are Newton-polished either way)."""
-    roots = []
-    for k, b in enumerate(dec.blocks):
-        N0 = 12 if hints is None else max(12, hints.get(k, 12) * 2 // 3)
-        r = characteristic_roots(b.A1, b.A2, h, count=1, N0=N0, tol=tol)
-        if hints is not None and r.N:
-            hints[k] = r.N
-        roots.append(r)
-    return roots
-
-
-def _exact(dec: Decomposition, h: float, hints: dict | None = None, tol: float = 1e-9):
-    """Rightmost root over all blocks and whether every block converged."""
-    roots = _exact_blocks(dec, h, hints, tol)
-    k = int(np.argmax([r.rightmost.real for r in roots]))
-    return roots[k].rightmost, all(r.converged for r in roots)
-
-
-EXACT_ALPHA_CAP = 30.0  # largest delay searched for the exact "decay rate alpha" limit
-
-
-def exact_alpha_margin(dec: Decomposition, alpha: float, h_hint: float,
-                       h_cap: float = EXACT_ALPHA_CAP, n_grid: int = 10) -> float | None:
-    """Smallest delay at which the exact rightmost root reaches ``-alpha``.
-
-    So every delay below it keeps the decay rate alpha. Marches ``h`` (a fine linear grid up
-    to ``h_hint``, then steps of x1.25 up to ``h_cap``) and refines the first bracket with
-    Brent's method (``n_grid`` points on the linear part). Returns 0 when the decay rate fails already at ``h = 0`` and None when it
-    holds up to ``h_cap``.
-    """
-    from scipy.optimize import brentq
-
-    hints: dict = {}
-    f = lambda h: _exact(dec, h, hints)[0].real + alpha  # noqa: E731
-    if f(0.0) >= 0:
-        return 0.0
-    grid = list(np.linspace(0.0, h_hint, n_grid + 1)[1:])
-    x = h_hint
-    while x < h_cap:
-        x = min(1.25 * x, h_cap)
-        grid.append(x)
-    prev = 0.0
-    for x in grid:
-        if f(x) >= 0:
-            return float(brentq(f, prev, x, xtol=1e-7 * x))
-        prev = x
-    return None
-
-
 SWEEP_SOLVES = 36  # about: three bracket-and-bisect sweeps of ~12 LMI solves each
 
 
@@ -371,24 +326,6 @@ def certify(gains: Gains, *, unit_mass: bool = False, delay_s: float | None = No
         if ki_per_s is not None:
             _set_integral(cert, gains, unit_mass, float(ki_per_s))
     return cert
-
-
-def _set_integral(cert: Certification, gains: Gains, unit_mass: bool, ki: float) -> None:
-    """The drone subsystem with the integrators: exact rightmost root and the verdict."""
-    from ._matrices import integral_delay_matrices
-    from ._multidelay import multi_delay_roots
-
-    B1, B2 = integral_delay_matrices(gains, ki * np.asarray(gains.kp, float), unit_mass)
-    r = multi_delay_roots(B1, [B2], [cert.delay_s], count=1, N0=6)
-    cert.ki_per_s, cert.rightmost_integral = ki, complex(r.rightmost)
-    cert.integral_converged = bool(r.converged)
-    cert.message = (cert.message + f"; controller.model integral (ki = {ki:g}/s): condition "
-                    "7.16 and the LMI are derived for the PD law 7.8 and certify its PD part only")
-    if cert.success and not cert.rightmost_integral.real < -cert.alpha:
-        cert.success, cert.status = False, Status.VERIFICATION_FAILED
-        cert.message = (f"not certified: the PD part is certified, but the integral loop's "
-                        f"exact decay rate (drones with integrators, ki = {ki:g}/s) "
-                        f"{-cert.rightmost_integral.real:.4g} is below alpha = {cert.alpha:g}")
 
 
 def _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, user_Q,
@@ -542,47 +479,3 @@ def _certify(gains, unit_mass, delay_s, alpha, sweeps, curve_points, user_P, use
     secs["total"] = time.perf_counter() - t0
     cert.timings_s = secs
     return cert
-
-
-def _alpha_limit_on_grid(dec: Decomposition, alpha: float, hs, re) -> float | None:
-    """The exact "decay rate alpha" limit (as :func:`exact_alpha_margin`) from the rightmost
-    real parts ``re`` already computed on the increasing delays ``hs`` (``hs[0] = 0``): 0 when
-    it fails at ``h = 0``, None when it holds at every ``hs``, else Brent's method on the first
-    bracket (the roots at the full agreement tolerance)."""
-    from scipy.optimize import brentq
-
-    if re[0] + alpha >= 0:
-        return 0.0
-    hints: dict = {}
-
-    def f(x):
-        return _exact(dec, x, hints)[0].real + alpha
-
-    for k in range(1, len(hs)):
-        if re[k] + alpha >= 0:
-            a, b = float(hs[k - 1]), float(hs[k])
-            fa, fb = f(a), f(b)
-            # the plot's roots and the strict ones can only disagree in sign where the real
-            # part is -alpha to ~1e-10: that end is then the limit to that precision
-            if fa >= 0:
-                return a
-            if fb < 0:
-                return b
-            return float(brentq(f, a, b, xtol=1e-7 * b))
-    return None
-
-
-def _verdict(cond: Condition716, lmi: BlockLmiResult, user: CertificateCheck | None,
-             h: float, alpha: float) -> tuple[bool, Status, str]:
-    """``success, status, message`` of a certification (see :class:`Certification`)."""
-    at = f"at delay {h:g} s and decay rate {alpha:g}"
-    if not cond.success:
-        return False, cond.status, f"not certified: {cond.message}"
-    if lmi.success:
-        return True, Status.VERIFIED, (f"certified {at}: condition 7.16 holds and the Theorem 4 "
-                                       "certificate (Q free) was verified in numpy")
-    if user is not None and user.success:
-        return True, Status.VERIFIED, (f"certified {at}: condition 7.16 holds and the given "
-                                       "certificate was verified in numpy")
-    extra = "" if user is None else f"; the given certificate: {user.message}"
-    return False, lmi.status, f"not certified {at}: Theorem 4 (Q free): {lmi.message}{extra}"
