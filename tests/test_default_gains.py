@@ -54,6 +54,12 @@ def test_per_drone_gains_count_as_given_only_for_every_drone():
     sysm = system_from_dict(some)
     assert sysm.controller.gains_defaulted == ("kp",)
     np.testing.assert_array_equal(sysm.controller.kp[2], np.eye(3))
+    # the warning names the one drone that flew the default, not the whole team
+    from formation_opt.simulation._report import default_gains_warning
+
+    assert sysm.controller.defaulted_drones == (some["drones"][2]["name"],)
+    w = default_gains_warning(sysm)
+    assert f"for {some['drones'][2]['name']} (1 of {len(some['drones'])} drones" in w
 
 
 def point_mass_mission(tmp_path, controller=None):

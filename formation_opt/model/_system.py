@@ -218,6 +218,8 @@ class Controller:
         (neither ``controller.kp``/``kd`` nor the drone's own): those drones got
         :data:`DEFAULT_GAIN` on every axis. Empty for a system built in code. The coupling
         gains' default is zero (no coupling) and is not listed.
+    defaulted_drones : tuple of str
+        The drones that got a default (all of them unless some give their own gains).
     """
 
     model: str
@@ -229,6 +231,7 @@ class Controller:
     graph: np.ndarray
     feedforward: str = "none"
     gains_defaulted: tuple[str, ...] = ()
+    defaulted_drones: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -625,9 +628,11 @@ def _parse_controller(ctx: KeyContext, raw: Any, drones_raw: list[Mapping], n: i
         raise ctx.fail("controller.feedforward", f"expected one of {', '.join(FEEDFORWARD)}, got {ff!r}")
     defaulted = tuple(g for g in ("kp", "kd")
                       if g not in c and not all(g in d for d in drones_raw))
+    which = tuple(str(d.get("name", f"uav{i + 1}")) for i, d in enumerate(drones_raw)
+                  if any(g not in c and g not in d for g in defaulted))
     return Controller(model=model, kp=_ro(kp), kd=_ro(kd), kp_coupling=_ro(kp_ij),
                       kd_coupling=_ro(kd_ij), delay_s=_ro(dl), graph=_ro(graph), feedforward=ff,
-                      gains_defaulted=defaulted)
+                      gains_defaulted=defaulted, defaulted_drones=which)
 
 
 def _parse_waypoints(ctx: KeyContext, raw: Any) -> list[Waypoint]:

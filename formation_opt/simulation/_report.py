@@ -69,8 +69,12 @@ def default_gains_warning(system: System, ki_per_s: float = 1.0) -> str | None:
     keys = " and ".join(f"controller.{g}" for g in c.gains_defaulted)
     ki = (f", with the integral term K_I = ki K_p at ki = {ki_per_s:g}/s (simulate --ki)"
           if c.model == "integral" else "")
+    names = c.defaulted_drones
+    who = ("" if not names or len(names) == system.n else
+           f" for {', '.join(names[:6])}{', ...' if len(names) > 6 else ''} ({len(names)} of "
+           f"{system.n} drones give no value of their own)")
     return (f"{system.source} gives no {keys}: the closed loop flew the soft defaults "
-            f"({vals} on every axis{ki}), and the formations assume a loop that settles; "
+            f"({vals} on every axis{ki}){who}, and the formations assume a loop that settles; "
             f"set {keys} in the mission file (formation-opt tune MISSION --out GAINS.yaml "
             "searches them)")
 
