@@ -14,6 +14,7 @@ import yaml
 from scipy.integrate import quad
 
 import cli
+import formation_opt as fo
 from conftest import DATA
 from formation_opt.formation import necessary_conditions, solve_formation
 from formation_opt.model import load_system
@@ -238,3 +239,26 @@ def test_crowded_team_diagnosis_leads_with_the_safe_distances(tmp_path):
     assert res.message.startswith("the team looks too crowded for its cables: the drones' "
                                   f"safe-distance balls fill {100 * fill:.0f} % of the room")
     assert "reduce safe_distance, lengthen the cables or use fewer drones" in res.message
+
+
+def test_single_shell_screen_is_an_upper_bound_of_the_fill():
+    """The per-system screen (need over the largest single shell, no column integration) is
+    never below the column bound's need / room, so skipping that bound below 0.5 changes no
+    verdict: checked on the bundled teams and rings up to 30 drones at several safe distances."""
+    from conftest import ring_team_data
+    from formation_opt.formation._packing import SHELL_FRACTIONS, _single_shell_ratios, _verdict
+
+    systems = [fo.load_system(DATA / f) for f in ("point_mass_ch8.yaml", "rigid_plate_4.yaml",
+                                                 "heavy_lift_8.yaml", "crazyflie_3.yaml")]
+    for n, d in ((6, 0.7), (12, 1.2), (30, 1.6), (30, 1.8)):
+        data = ring_team_data(n)
+        data["constraints"]["safe_distance"] = d
+        systems.append(fo.system_from_dict(data, source=f"ring{n}_{d}.yaml"))
+    from dataclasses import replace
+
+    for s in systems:             # (as the screen is used: without altitude bounds)
+        s = replace(s, constraints=replace(s.constraints, min_altitude_m=None,
+                                           max_altitude_m=None))
+        cheap = _single_shell_ratios(s)
+        _, full = _verdict(s, np.zeros(3), np.eye(3), SHELL_FRACTIONS, fast=False)
+        assert all(c >= f * (1 - 1e-12) for c, f in zip(cheap, full)), s.source

@@ -273,9 +273,32 @@ def _free(system: System) -> tuple[str | None, list[float]]:
     c = system.constraints
     free = replace(system, constraints=replace(c, min_altitude_m=None, max_altitude_m=None)) \
         if c.min_altitude_m is not None or c.max_altitude_m is not None else system
-    msg, ratios = _verdict(free, np.zeros(3), np.eye(3), SHELL_FRACTIONS, fast=False)
+    cheap = _single_shell_ratios(free)
+    if max(cheap) < 0.5:
+        # the union holds at least the largest shell, so need / room <= these < 0.5: neither a
+        # refusal nor a near case, and the column bound (12-37 ms a system, paid by every case
+        # of a grid study) is not needed
+        msg, ratios = None, cheap
+    else:
+        msg, ratios = _verdict(free, np.zeros(3), np.eye(3), SHELL_FRACTIONS, fast=False)
     _remember(_FREE, system, (system, msg, ratios))
     return msg, ratios
+
+
+def _single_shell_ratios(system: System) -> list[float]:
+    """Upper bounds on ``need / room`` per shell fraction without altitude bounds: ``need``
+    over the largest single shell's volume (the union's room is at least that)."""
+    r = packing_radii_m(system)
+    L = system.cable_lengths_m
+    out = []
+    for f in SHELL_FRACTIONS:
+        t = f * r
+        need = float(_set_volumes_m3(L, r, t).sum())
+        R = L + t + _LENGTH_TOL_M
+        rho = np.maximum(L - t - _LENGTH_TOL_M, 0.0)
+        one = float((4.0 / 3.0 * np.pi * (R ** 3 - rho ** 3)).max())
+        out.append(need / one if one > 0 else (0.0 if need == 0 else np.inf))
+    return out
 
 
 def _slab_cuts(system: System, position_m, rotation) -> bool:
