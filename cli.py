@@ -125,7 +125,7 @@ def _add_certify(sub) -> None:
     p.add_argument("system", help="system YAML (drones and controller)")
     p.add_argument("--delay", type=float, default=None, help="delay in s (default: the file's)")
     p.add_argument("--alpha", type=float, default=1.0, help="decay rate (default 1.0)")
-    p.add_argument("--ki", type=float, default=1.0,
+    p.add_argument("--ki", type=float, default=None,
                    help="controller.model integral: K_I = ki K_p, as `simulate --ki` (default 1)")
     p.add_argument("--unit-mass", action="store_true",
                    help="the thesis' matrices without masses (default: physical, divided by m_i)")
@@ -156,7 +156,7 @@ def _add_tune(sub) -> None:
     p.add_argument("--delay", type=float, default=None, help="delay in s (default: the file's)")
     p.add_argument("--objective", choices=("decay", "delay_margin"), default="decay")
     p.add_argument("--alpha", type=float, default=1.0, help="decay rate of the certificate")
-    p.add_argument("--ki", type=float, default=1.0,
+    p.add_argument("--ki", type=float, default=None,
                    help="controller.model integral: K_I = ki K_p, as `simulate --ki` (default 1)")
     p.add_argument("--scale-range", type=float, nargs=2, default=(0.25, 4.0), metavar=("LO", "HI"),
                    help="bounds of the gain factors (default 0.25 4)")

@@ -54,7 +54,8 @@ def check_delay_alpha_ki(args) -> tuple[float | None, float, float]:
     if alpha > MAX_ALPHA:
         raise InputError(f"expected a decay rate of at most {MAX_ALPHA:g} 1/s, got {alpha:.4g}",
                          key="--alpha")
-    ki = _check_number(getattr(args, "ki", 1.0), "--ki", positive=True)
+    ki = getattr(args, "ki", None)
+    ki = _check_number(1.0 if ki is None else ki, "--ki", positive=True)
     if ki > MAX_KI:
         raise InputError(f"expected an integral ratio ki of at most {MAX_KI:g} 1/s, got {ki:.4g}",
                          key="--ki")

@@ -252,3 +252,19 @@ def test_integral_team_larger_than_the_payloads_freedoms(tmp_path):
     w = json.loads(js.read_text())["whole_system"][0]
     assert w["rightmost_root_real"] == pytest.approx(motion.real.max(), rel=1e-3)
     assert w["rightmost_root_real"] < -0.01 and r.returncode == 0, r.stdout + r.stderr
+
+
+def test_ki_is_named_where_it_matters(tmp_path):
+    """tune --ki K on an integral loop writes K into the section's header (ki is an option,
+    not a mission key); --ki on a PD controller says it has no effect."""
+    r = _cli("certify", ROOT / "data" / "crazyflie_3.yaml", "--ki", "2", "--no-sweep",
+             "--no-whole-system")
+    assert "--ki 2 has no effect" in r.stderr and "'pd'" in r.stderr
+    data = yaml.safe_load(CH8.read_text())
+    data["controller"]["model"] = "integral"
+    f = tmp_path / "int.yaml"
+    f.write_text(yaml.safe_dump(data))
+    out = tmp_path / "t.yaml"
+    r = _cli("tune", f, "--ki", "3", "--max-evals", "2", "--out", out, "--alpha", "0.1")
+    assert out.exists(), r.stdout + r.stderr
+    assert "ki = 3/s" in out.read_text() and "--ki 3" in out.read_text()

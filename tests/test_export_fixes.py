@@ -335,3 +335,26 @@ def test_ros2bag_refuses_names_that_share_a_topic(tmp_path, capsys, names, clash
                      "--export", "ros2bag"]) == 2
     assert clash in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name, fmt, text", [("all", "crazyswarm", "broadcast namespace"),
+                                             ("cf__1", "crazyswarm", "'cf__1'")])
+def test_crazyswarm_refuses_reserved_and_double_underscore_names(tmp_path, capsys, name, fmt,
+                                                                 text):
+    """Crazyswarm2 addresses every robot under /all (all/takeoff); ROS 2 names may not repeat
+    underscores: both exported without a word before."""
+    d = yaml.safe_load(open(DATA / "crazyflie_3.yaml"))
+    d["drones"][0]["name"] = name
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(d))
+    out = tmp_path / "o"
+    assert cli.main(["solve", str(f), "-o", str(out), "--quiet", "--no-plot",
+                     "--export", fmt]) == 2
+    assert text in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_bag_topic_of_a_double_underscore_name_is_a_ros_name():
+    from formation_opt.export._ros2bag import topic_name
+
+    assert topic_name("cf__1") == "/cf_1/trajectory" and topic_name("a-_b") == "/a_b/trajectory"

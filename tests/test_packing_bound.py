@@ -84,7 +84,7 @@ def test_hook_team_refused_before_any_start_with_hand_volumes(tmp_path):
     # the cap bound n pi rho^2 <= 4 pi L^2 of the thin-shell limit: below 4 / sqrt(12) = 1.155 m
     thr = float(re.search(r"below ([\d.]+) m", msg[0]).group(1))
     assert 1.0515 < thr < 1.2              # above the icosahedron's 1.0515 m (feasible)
-    assert "at most 11 drones" in msg[0]
+    assert "room for the balls of 11 of them" in msg[0] and "fewer drones" in msg[0]
     res = solve_formation(s, [0, 0, 2.0])
     assert res.status.value == "infeasible" and res.n_starts == 0 and "packing" in res.message
 

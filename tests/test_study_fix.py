@@ -199,3 +199,21 @@ def test_a_tasks_own_os_error_is_not_reported_as_a_lost_scheduler():
         with DaskBackend(scheduler=cluster.scheduler_address) as backend:
             with pytest.raises(PermissionError, match="Permission denied"):
                 list(backend.run(_no_permission, [("/x",)]))
+
+
+def test_fresh_keeps_files_a_study_did_not_write(tmp_path):
+    """--fresh discarded the whole parts/ folder, a user's files in it too."""
+    from formation_opt.study._run import prepare_folder
+    from formation_opt.study._spec import load_study
+
+    study = tmp_path / "s.yaml"
+    study.write_text("kind: monte_carlo\nmission: data/rigid_plate_4.yaml\n"
+                     "monte_carlo: {cases: 4, seed: 0, sigma: {cable_length_m: 0.01}}\n")
+    spec = load_study(study)                   # (data/NAME resolves to the bundled example)
+    out = tmp_path / "o"
+    (out / "parts").mkdir(parents=True)
+    (out / "parts" / "mine.txt").write_text("keep")
+    (out / "parts" / "x.parquet").write_text("old part")
+    prepare_folder(spec, out, fresh=True)
+    assert (out / "parts" / "mine.txt").read_text() == "keep"
+    assert not (out / "parts" / "x.parquet").exists()

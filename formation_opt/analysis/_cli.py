@@ -51,6 +51,7 @@ def run_certify(args) -> int:
     from lmi import run_certify as run
 
     args.system = example_path(args.system, quiet=args.quiet, command="certify")
+    _ki_note(args, "certify")
     path = getattr(args, "formations", None)
     if path is not None and getattr(args, "no_whole_system", False):
         from formation_opt.core import InputError
@@ -60,6 +61,21 @@ def run_certify(args) -> int:
 
 
 SLOW_DECAY_PER_S = 0.5   # the 8 s push run resolves decay rates above about this
+
+
+def _ki_note(args, command: str, system=None) -> None:
+    """``--ki`` given for a controller without integral action: say it has no effect."""
+    if getattr(args, "ki", None) is None or args.quiet:
+        return
+    if system is None:
+        from formation_opt.model import load_system
+
+        system = load_system(args.system)
+    if system.controller.model != "integral":
+        import sys
+
+        print(f"{command}: --ki {args.ki:g} has no effect: {system.source} has controller.model "
+              f"'{system.controller.model}' (no integral action)", file=sys.stderr)
 
 
 def run_tune(args) -> int:
@@ -87,6 +103,7 @@ def run_tune(args) -> int:
             check_writable_dir(Path(target).parent, opt)
     args.system = example_path(args.system, quiet=args.quiet, command="tune")
     system = load_system(args.system)
+    _ki_note(args, "tune", system)
     forms, source = formations_for(system, getattr(args, "formations", None))
     if not system.has_controller:
         raise InputError("missing (required: the gains to start from)", source=system.source,
@@ -99,7 +116,11 @@ def run_tune(args) -> int:
     res.formations_source = source
     text = yaml.safe_dump({"controller": res.controller}, sort_keys=False, default_flow_style=None)
     if args.out:
-        atomic_write_text(args.out, "# formation-opt tune: " + res.message + "\n" + text)
+        head = "# formation-opt tune: " + res.message + "\n"
+        if system.controller.model == "integral":   # (ki is an option, not a mission key)
+            head += (f"# tuned with the integral ratio ki = {ki:g}/s (K_I = ki K_p): give --ki "
+                     f"{ki:g} to certify, tune and simulate\n")
+        atomic_write_text(args.out, head + text)
     if args.report:
         fig = None
         if res.step_seed is not None and res.step_tuned is not None:

@@ -120,12 +120,12 @@ def read_formations(system: System, path: str | Path) -> list[ReadFormation]:
         R = rpy_to_matrix(rpy)
         if (np.abs(pos - w.position_m).max() > POSE_TOL_M
                 or np.abs(R - w.rotation).max() > np.radians(POSE_TOL_DEG)):
-            raise InputError(f"waypoint {k}: the payload pose {pos.tolist()}, rpy "
+            raise InputError(f"the payload pose {pos.tolist()}, rpy "
                              f"{rpy.tolist()} deg is not the mission's: is this the output of "
                              "the same mission?", source=str(p), key=f"waypoint {k}")
         chk = verify_formation(system, w.position_m, w.rotation, q, ten, refs)
         if not chk.success:   # solve said verified: the file was edited or is another run's
-            raise InputError(f"waypoint {k}: the formation fails the physics check here "
+            raise InputError(f"the formation fails the physics check here "
                              f"({chk.message}): edited, or written for other gains?",
                              source=str(p), key=f"waypoint {k}")
         out.append(ReadFormation(True, f"formation read from {p}, verified", q, refs, thr, ten,

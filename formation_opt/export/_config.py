@@ -47,8 +47,13 @@ ROS_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 def bad_ros_names(names: list[str]) -> list[str]:
-    """The names that are not a valid ROS 2 name token (see :data:`ROS_TOKEN`)."""
-    return [str(n) for n in names if not ROS_TOKEN.fullmatch(str(n))]
+    """The names that are not a valid ROS 2 name token (see :data:`ROS_TOKEN`; ROS 2 also
+    forbids repeated underscores)."""
+    return [str(n) for n in names if not ROS_TOKEN.fullmatch(str(n)) or "__" in str(n)]
+
+
+# Crazyswarm2's server offers broadcast services under /all (all/takeoff, all/land, ...)
+CS_RESERVED = ("all",)
 
 
 def check_export_names(formats, names: list[str], source: str | None = None) -> None:
@@ -67,14 +72,19 @@ def check_export_names(formats, names: list[str], source: str | None = None) -> 
         check_distinct_topics(names, source)
     if "crazyswarm" not in formats:
         return
+    reserved = [str(n) for n in names if str(n) in CS_RESERVED]
+    if reserved:
+        raise InputError(f"drone name {reserved[0]!r} is Crazyswarm2's broadcast namespace "
+                         "(all/takeoff, all/land address every robot): rename the drone",
+                         source=source, key="drones")
     bad = bad_ros_names(names)
     if bad:
         shown = ", ".join(repr(b) for b in bad[:6]) + (f", ... ({len(bad)} in all)"
                                                         if len(bad) > 6 else "")
         raise InputError(f"drone names {shown} are not valid ROS 2 names, and Crazyswarm2 makes "
                          "each robot name part of its services and topics (<name>/takeoff, "
-                         "<name>/cmd_position): use letters, digits and underscores, not "
-                         "starting with a digit (e.g. cf_1), in the mission and in "
+                         "<name>/cmd_position): use letters, digits and single underscores, "
+                         "not starting with a digit (e.g. cf_1), in the mission and in "
                          "crazyflies.yaml", source=source, key="drones")
 
 

@@ -166,8 +166,10 @@ def fixed_timescale(run: Run) -> str | None:
             "the drones would leave the planned path. To fly slower, plan slower: lower "
             "trajectory.max_speed" + (f" (the plan peaks at {vmax:.3g} m/s)"
                                       if isinstance(vmax, (int, float)) else "")
-            + " or trajectory.max_accel, or move the waypoint times (t:) apart in the mission, "
-            "then solve and export again.")
+            + " or trajectory.max_accel, or move the waypoint times (t:) apart in the mission"
+            + ("; for the lift-off and set-down, lengthen the liftoff: durations (rise_s, "
+               "spacing_s, pretension_s, lift_s)" if lift.get("enabled") else "")
+            + ", then solve and export again.")
 
 
 def export_crazyswarm(run: Run, opts: ExportOptions, dest: Path | None = None,

@@ -42,7 +42,7 @@ def topic_name(name: str) -> str:
     """``/<drone>/trajectory`` with the drone name made a valid ROS name token."""
     import re
 
-    tok = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    tok = re.sub(r"_{2,}", "_", re.sub(r"[^A-Za-z0-9_]", "_", name))   # (no '__' in ROS 2)
     if not tok or tok[0].isdigit():
         tok = f"d_{tok}"
     return f"/{tok}/trajectory"

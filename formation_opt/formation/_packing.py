@@ -343,7 +343,8 @@ def _message(system: System, pos, Rm, res: list[tuple], worst: tuple) -> str:
             f"(the parts of disjoint balls of radius d_s/2 around them within {f:g} d_s/2 of "
             f"each drone's cable sphere); those shells hold")
     return (f"packing: {system.n} drones {at} need {need:.4g} m^3 of room {what} at most "
-            f"{room:.4g} m^3: {fix}, or use at most {k} drones (a volume bound: docs/model.md, "
+            f"{room:.4g} m^3 (room for the balls of {k} of them): {fix}, lengthen the cables "
+            f"or use fewer drones (a volume bound: docs/model.md, "
             f"\"Feasibility pre-checks\")")
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -188,8 +187,9 @@ def prepare_folder(spec: StudySpec, outdir: Path, fresh: bool) -> Path:
             raise InputError("this folder holds another study's results; use a new folder or "
                              "--fresh to discard them", source=str(outdir), key="-o/--outdir")
     if fresh:   # the earlier study's parts and outputs: none of them describes this one
-        if parts.exists():
-            shutil.rmtree(parts)
+        # (only the part files a study writes: anything else a user put there stays)
+        for f in parts.glob("*.parquet") if parts.is_dir() else ():
+            f.unlink(missing_ok=True)
         for name in FINAL_FILES:
             (outdir / name).unlink(missing_ok=True)
     parts.mkdir(parents=True, exist_ok=True)

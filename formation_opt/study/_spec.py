@@ -93,9 +93,13 @@ def _mission_path(raw: Any, study_path: Path, ctx: KeyContext) -> Path:
     if path.is_file():
         return path
     from .. import data_path
+    from ..model import EXAMPLES_FOLDER
 
+    parts = Path(raw).parts     # (NAME or data/NAME, as on the command line)
+    name = parts[-1] if len(parts) == 1 or (len(parts) == 2 and parts[0] == EXAMPLES_FOLDER) \
+        else raw
     try:
-        return Path(str(data_path(raw)))
+        return Path(str(data_path(name)))
     except InputError:
         raise ctx.fail("mission", f"no file {path} (nor a bundled example {raw!r})") from None
 
