@@ -58,9 +58,9 @@ def data_path(name: str):
     The examples ship inside the package (``formation_opt/data``), so this works from a checkout
     and from an installed wheel alike; the repository's top-level ``data/`` is the same folder.
     """
-    from importlib.resources import files
+    from .model import bundled_folder
 
-    path = files(__name__).joinpath("data", name)
+    path = bundled_folder() / name
     if not path.is_file():
         from .core import InputError
 

@@ -9,7 +9,7 @@ all-vertical lower bound); and the rotation conventions. It imports only ``core`
 """
 
 from ._equilibrium import Equilibria, StaticsParams, check_statically_determinate, forward_statics
-from ._examples import EXAMPLES_FOLDER, bundled_examples, bundled_folder, example_path
+from ._examples import EXAMPLES_FOLDER, bundled_examples, bundled_file, bundled_folder, example_path
 from ._inertia import check_payload_inertia, orientation_moves, requires_inertia
 from ._physics import (
     E_Z,
@@ -60,5 +60,5 @@ __all__ = [
     "reference_offsets", "stiffness_matrix", "thrust_vectors", "vertical_lower_bound",
     "Equilibria", "StaticsParams", "forward_statics", "check_statically_determinate",
     "matrix_to_quat", "matrix_to_rpy", "quat_to_matrix", "rpy_to_matrix", "skew", "slerp",
-    "example_path", "bundled_examples", "bundled_folder", "EXAMPLES_FOLDER",
+    "example_path", "bundled_examples", "bundled_file", "bundled_folder", "EXAMPLES_FOLDER",
 ]

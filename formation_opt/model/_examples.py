@@ -58,13 +58,22 @@ def example_path(path: str | os.PathLike, *, quiet: bool = False,
     p = Path(path)
     if p.exists():
         return p
-    parts = p.parts
-    bundled = bundled_folder() / parts[-1] if parts else None
-    if (p.is_absolute() or not (len(parts) == 1 or (len(parts) == 2 and parts[0] == EXAMPLES_FOLDER))
-            or not bundled.is_file()):
+    bundled = bundled_file(p)
+    if bundled is None:
         raise InputError(f"file not found (bundled examples, usable by name from any folder: "
                          f"{', '.join(bundled_examples())})", source=os.fspath(path))
     if not quiet:
-        note(f"{command}: using the bundled example {parts[-1]} ({bundled}): there is no "
+        note(f"{command}: using the bundled example {bundled.name} ({bundled}): there is no "
              f"{os.fspath(path)} here")
     return bundled
+
+
+def bundled_file(path: str | os.PathLike) -> Path | None:
+    """The bundled example a relative ``NAME`` or ``data/NAME`` names, or None (another
+    path, or no such example)."""
+    p = Path(path)
+    parts = p.parts
+    if p.is_absolute() or not (len(parts) == 1 or (len(parts) == 2 and parts[0] == EXAMPLES_FOLDER)):
+        return None
+    bundled = bundled_folder() / parts[-1]
+    return bundled if bundled.is_file() else None

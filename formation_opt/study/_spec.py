@@ -30,8 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..core import InputError
-from ..model import KeyContext, read_yaml, short_repr, system_from_dict
+from ..model import KeyContext, bundled_file, read_yaml, short_repr, system_from_dict
 
 KINDS = ("grid", "monte_carlo", "failure")
 TOP_KEYS = ("kind", "mission", "waypoints", "solver", "grid", "monte_carlo", "failure", "name")
@@ -92,16 +91,10 @@ def _mission_path(raw: Any, study_path: Path, ctx: KeyContext) -> Path:
     path = (study_path.parent / raw) if not Path(raw).is_absolute() else Path(raw)
     if path.is_file():
         return path
-    from .. import data_path
-    from ..model import EXAMPLES_FOLDER
-
-    parts = Path(raw).parts     # (NAME or data/NAME, as on the command line)
-    name = parts[-1] if len(parts) == 1 or (len(parts) == 2 and parts[0] == EXAMPLES_FOLDER) \
-        else raw
-    try:
-        return Path(str(data_path(name)))
-    except InputError:
-        raise ctx.fail("mission", f"no file {path} (nor a bundled example {raw!r})") from None
+    bundled = bundled_file(raw)     # (NAME or data/NAME, as on the command line)
+    if bundled is None:
+        raise ctx.fail("mission", f"no file {path} (nor a bundled example {raw!r})")
+    return bundled
 
 
 def _number_list(ctx: KeyContext, raw: Any, key: str, *, integer: bool = False,
