@@ -15,7 +15,7 @@ from ._bessel_legendre import (
     verify_bessel_legendre,
 )
 from ._certify import Certification, certify
-from ._cli import check_alpha_times_delay, check_delay_alpha_ki, run_certify
+from ._cli import check_alpha_times_delay, check_delay_alpha_ki, ki_note, run_certify
 from ._condition import Condition716, condition_716
 from ._exact import DelayMargin, Roots, characteristic_roots, delay_margin, rightmost_root
 from ._matrices import (
@@ -63,7 +63,7 @@ __all__ = [
     "verify_bessel_legendre",
     "MultiDelayRoots", "multi_delay_roots", "multi_delay_margin",
     "WholeSystem", "linearise", "lumped_inertia", "integral_gains", "DEFAULT_INERTIA_NOTE",
-    "single_blas_thread", "run_certify", "check_delay_alpha_ki", "check_alpha_times_delay",
+    "single_blas_thread", "run_certify", "check_delay_alpha_ki", "check_alpha_times_delay", "ki_note",
 ]
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +42,16 @@ def _check_number(value, key: str, *, positive: bool = False) -> float | None:
     if not positive and x < 0:
         raise InputError(f"expected a number >= 0 (seconds), got {value!r}", key=key)
     return x
+
+
+def ki_note(args, command: str, system) -> None:
+    """``--ki`` given for a controller without integral action: say on stderr that it has no
+    effect (``system`` the loaded mission)."""
+    if getattr(args, "ki", None) is None or getattr(args, "quiet", False):
+        return
+    if system.controller.model != "integral":
+        print(f"{command}: --ki {args.ki:g} has no effect: {system.source} has controller.model "
+              f"'{system.controller.model}' (no integral action)", file=sys.stderr)
 
 
 def check_delay_alpha_ki(args) -> tuple[float | None, float, float]:
@@ -108,6 +119,7 @@ def run_certify(args, whole_system=None) -> int:
                 (getattr(args, "verify_q", None), "the --verify-q matrix"),
                 (getattr(args, "formations", None), "the --formations file")])
     system = load_system(args.system, require_payload=False, require_drone=CERTIFY_DRONE_KEYS)
+    ki_note(args, "certify", system)
     gains = gains_from_system(system, delay)
     check_alpha_times_delay(alpha, float(np.max(gains.delay_s)) if delay is None else delay,
                             "--alpha" if delay is None else "--delay")

@@ -51,7 +51,6 @@ def run_certify(args) -> int:
     from lmi import run_certify as run
 
     args.system = example_path(args.system, quiet=args.quiet, command="certify")
-    _ki_note(args, "certify")
     path = getattr(args, "formations", None)
     if path is not None and getattr(args, "no_whole_system", False):
         from formation_opt.core import InputError
@@ -63,21 +62,6 @@ def run_certify(args) -> int:
 SLOW_DECAY_PER_S = 0.5   # the 8 s push run resolves decay rates above about this
 
 
-def _ki_note(args, command: str, system=None) -> None:
-    """``--ki`` given for a controller without integral action: say it has no effect."""
-    if getattr(args, "ki", None) is None or args.quiet:
-        return
-    if system is None:
-        from formation_opt.model import load_system
-
-        system = load_system(args.system)
-    if system.controller.model != "integral":
-        import sys
-
-        print(f"{command}: --ki {args.ki:g} has no effect: {system.source} has controller.model "
-              f"'{system.controller.model}' (no integral action)", file=sys.stderr)
-
-
 def run_tune(args) -> int:
     """``formation-opt tune``: 0 when certified gains better than the file's were found, else 1."""
     import sys
@@ -87,7 +71,7 @@ def run_tune(args) -> int:
 
     from formation_opt.core import InputError, atomic_write_text, check_writable_dir
     from formation_opt.model import example_path, load_system
-    from lmi import check_alpha_times_delay, check_delay_alpha_ki
+    from lmi import check_alpha_times_delay, check_delay_alpha_ki, ki_note
 
     from ._tune import tune
 
@@ -103,7 +87,7 @@ def run_tune(args) -> int:
             check_writable_dir(Path(target).parent, opt)
     args.system = example_path(args.system, quiet=args.quiet, command="tune")
     system = load_system(args.system)
-    _ki_note(args, "tune", system)
+    ki_note(args, "tune", system)
     forms, source = formations_for(system, getattr(args, "formations", None))
     if not system.has_controller:
         raise InputError("missing (required: the gains to start from)", source=system.source,

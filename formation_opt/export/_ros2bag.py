@@ -60,14 +60,14 @@ def storage_plugin():
     return getattr(StoragePlugin, "MCAP", StoragePlugin.SQLITE3)
 
 
-def _message(ts, run: Run, drones: list[int], frame_id: str):
+def _message(ts, run: Run, drones: list[int], frame_id: str, yaw_rates):
     T = ts.types
     Vec, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
     Transform, Twist = T["geometry_msgs/msg/Transform"], T["geometry_msgs/msg/Twist"]
     Point = T["trajectory_msgs/msg/MultiDOFJointTrajectoryPoint"]
     Duration, Time = T["builtin_interfaces/msg/Duration"], T["builtin_interfaces/msg/Time"]
     Header, Msg = T["std_msgs/msg/Header"], T[MSGTYPE]
-    rate, yacc, _ = yaw_derivatives(run)
+    rate, yacc = yaw_rates
     rel_ns = np.rint((run.t_s - run.t_s[0]) * 1e9).astype(np.int64)
     points = []
     for k in range(len(run.t_s)):
@@ -113,9 +113,10 @@ def export_ros2bag(run: Run, bag_dir: Path, frame_id: str = "world") -> tuple[li
         with Writer(tmp, version=BAG_VERSION, storage_plugin=storage_plugin()) as writer:
             jobs = [(topic_name(name), [i]) for i, name in enumerate(run.names)]
             jobs.append((COMBINED_TOPIC, list(range(run.n))))
+            yaw_rates = yaw_derivatives(run)[:2]     # (reads every drone's pieces: once)
             for topic, drones in jobs:
                 conn = writer.add_connection(topic, MSGTYPE, typestore=ts)
-                msg = _message(ts, run, drones, frame_id)
+                msg = _message(ts, run, drones, frame_id, yaw_rates)
                 writer.write(conn, 0, ts.serialize_cdr(msg, MSGTYPE))
                 topics[topic] = [run.names[i] for i in drones]
         renamed = renamed_topics(run.names)

@@ -182,18 +182,15 @@ def loaded_decay_rate_per_s(system: System, formation, ki_per_s: float = 1.0) ->
     eigenvalues off zero (zero ones are modes no drone acts on, e.g. the roll of a payload
     held at two points about the line through them).
     """
-    from lmi import linearise, lumped_inertia
+    from lmi import integral_gains, linearise
 
     c = system.controller
-    J = getattr(system.payload, "inertia_kgm2", None)
-    J = lumped_inertia(system.payload.mass_kg, system.payload.attachments_m) if J is None \
-        else np.asarray(J, float)
     ws = linearise(system.masses_kg, system.cable_lengths_m, system.payload.mass_kg,
                    system.payload.attachments_m, formation.positions_m, formation.position_m,
                    formation.rotation, formation.tensions_n, c.kp, c.kd, c.kp_coupling,
-                   c.kd_coupling, np.zeros(system.n), inertia=J, gravity=system.gravity,
-                   integral_gains=ki_per_s * np.asarray(c.kp, float))
-    A = ws.A0 + sum(ws.As) if ws.As else ws.A0
+                   c.kd_coupling, np.zeros(system.n), inertia=system.payload.inertia_kgm2,
+                   gravity=system.gravity, integral_gains=integral_gains(c, ki_per_s))
+    A = ws.A0 + sum(ws.As)
     lam = np.linalg.eigvals(A)
     lam = lam[np.abs(lam) > 1e-6]     # neutral modes the loop does not act on (a bar's roll)
     return float(-lam.real.max()) if lam.size else float("inf")
