@@ -296,7 +296,9 @@ def _single_shell_ratios(system: System) -> list[float]:
         need = float(_set_volumes_m3(L, r, t).sum())
         R = L + t + _LENGTH_TOL_M
         rho = np.maximum(L - t - _LENGTH_TOL_M, 0.0)
-        one = float((4.0 / 3.0 * np.pi * (R ** 3 - rho ** 3)).max())
+        z = np.zeros_like(R)
+        one = float((_ball_slab_m3(R, z, -np.inf, np.inf)
+                     - _ball_slab_m3(rho, z, -np.inf, np.inf)).max())
         out.append(need / one if one > 0 else (0.0 if need == 0 else np.inf))
     return out
 

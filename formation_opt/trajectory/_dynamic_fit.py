@@ -69,13 +69,7 @@ def _joined(system, fits, yaws, shape, settings, t, seg, tau, q, E, N, k_end, st
     if k_end:
         knots.append(np.linspace(bounds[-1], tg[-1], max(1, round((tg[-1] - bounds[-1]) / KNOT_S))
                                  + 1)[:-1])
-    inner = np.concatenate(knots)[1:]
-    kk = 5
-    if len(tg) < 2 * (len(inner) + kk + 1):
-        spl = make_interp_spline(tg, ref, k=min(kk, len(tg) - 1))
-    else:
-        spl = make_lsq_spline(tg, ref, np.concatenate([[tg[0]] * (kk + 1), inner,
-                                                       [tg[-1]] * (kk + 1)]), k=kk)
+    spl = _lsq_spline_knots(tg, ref, np.concatenate(knots)[1:])
     at = {round(b, 9): ref[int(np.argmin(np.abs(tg - b)))] for b in bounds}   # waypoints
 
     def value(tm, j):
@@ -111,10 +105,14 @@ def _lsq_spline(tau: np.ndarray, y: np.ndarray, T: float):
     knots every :data:`KNOT_S` seconds: the pieces take its derivatives up to the jerk at their
     knots, and those of an interpolating spline through thousands of samples amplify the
     grid-level roughness of the inverted law (first-order hold) without bound."""
-    k = 5
     m = max(1, round(T / KNOT_S))
-    if len(tau) < 2 * (m + k):
+    return _lsq_spline_knots(tau, y, np.linspace(tau[0], tau[-1], m + 1)[1:-1])
+
+
+def _lsq_spline_knots(tau: np.ndarray, y: np.ndarray, inner: np.ndarray, k: int = 5):
+    """Least-squares spline of degree ``k`` through ``y`` with the interior knots ``inner``;
+    an interpolating one when there are too few samples for them."""
+    if len(tau) < 2 * (len(inner) + k + 1):
         return make_interp_spline(tau, y, k=min(k, len(tau) - 1))
-    inner = np.linspace(tau[0], tau[-1], m + 1)[1:-1]
     knots = np.concatenate([[tau[0]] * (k + 1), inner, [tau[-1]] * (k + 1)])
     return make_lsq_spline(tau, y, knots, k=k)
